@@ -29,9 +29,6 @@ CHUNK_STEPS = 1000
 """Steps per call of the compiled simulation chunk (``step.mapaccum``)."""
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
-LARGE_CFLAGS = ("-O0",) + CFLAGS[1:]
-"""For the shooting interval's Jacobian (hundreds of thousands of instructions in one function):
-gcc's optimiser is superlinear in function size (-O2 takes minutes, -O0 seconds)."""
 
 
 def cache_dir() -> Path:

@@ -2,13 +2,17 @@
 
 ``Phi(x, c0, c1, theta, ufix, pfix, h) -> (x_end, X_sub, Z_sub)`` runs the *same* step Function
 ``F(x, u0, u1, p, dt)`` that :func:`edsvs_opt.simulate` runs, ``M`` times with ``dt = h / M``, the inputs
-``u = A c(t) + ufix`` linear in time across the interval (or held, ramping to the next node's value
-over the last sub-step). ``X_sub`` are the states at the
-sub-step starts, ``Z_sub`` the wheel loads and roll/pitch there (for the path constraints).
+``u = A c(s) + ufix`` at the interval fraction ``s`` (linear: ``c0 + (c1 - c0) s``; held: ``c0``, ramping
+to the next node's value over the last sub-step, so a time table replays exactly). ``X_sub`` are the
+states at the sub-step starts, ``Z_sub`` the wheel loads and roll/pitch there (path constraints).
 
-It is compiled to C with a Jacobian of its own (with respect to the decision inputs only), so the
-multiple-shooting NLP evaluates derivatives in compiled code and never differentiates the constant
-data (``ufix``, ``pfix``, ``h``).
+Two small Functions do the work of one sub-step: ``sub`` (the step with the inputs formed from the
+controls) and ``sub_sens`` (the step and its forward sensitivities: given ``S = dx/dd`` for the
+interval's decision inputs ``d = (x0, c0, c1, theta)`` it returns ``dx_next/dd`` and ``dz/dd``).
+``Phi`` and its Jacobian ``jac_phi`` chain ``M`` calls of them. Compiled, the chain is C code calling
+the two sub-step functions, which are small enough for gcc's optimiser; CasADi takes ``jac_phi`` from
+the library as ``Phi``'s Jacobian, so the multiple-shooting NLP never differentiates the constant data
+(``ufix``, ``pfix``, ``h``) nor the interval's insides symbolically.
 """
 
 from __future__ import annotations
@@ -19,12 +23,13 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..build import LARGE_CFLAGS, compiled
+from ..build import compiled
 from ..integrator import step_function
 from ..layout import INPUTS, OUTPUTS, STATES, WHEELS
 from ..model import ModelStructure
 
 PATH_OUTPUTS = tuple(f"fz_{w}_N" for w in WHEELS) + ("roll_rad", "pitch_rad")
+NX = len(STATES)
 
 
 @dataclass(frozen=True)
@@ -44,67 +49,97 @@ class IntervalLayout:
         return (f"{self.structure.key}_m{self.substeps}_c{self.n_controls}_{'lin' if self.linear else 'const'}_"
                 f"a{a:08x}_t{'_'.join(self.theta) or 'none'}").replace("-", "_")
 
+    @property
+    def n_decision(self) -> int:
+        """Entries of ``d = (x0, c0, c1, theta)``."""
+        return NX + 2 * self.n_controls + len(self.theta)
 
-def interval_function(lay: IntervalLayout) -> ca.Function:
-    """The SX interval Function (uncompiled)."""
-    M, nc = lay.substeps, lay.n_controls
+    def fractions(self) -> list[float]:
+        """Where in the interval the controls are read at each sub-step boundary ``j = 0..M``."""
+        M = self.substeps
+        return [j / M if self.linear else float(j == M) for j in range(M + 1)]
+
+
+def substep_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
+    """``sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1) -> (x_next, z)`` and
+    ``sub_sens(x, S, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1) -> (x_next, S_next, z, S_z)``."""
+    nc, nth = lay.n_controls, len(lay.theta)
     step = step_function(lay.structure)
     params = lay.structure.params()
-    x = ca.SX.sym("x", len(STATES))
-    c0, c1 = ca.SX.sym("c0", nc), ca.SX.sym("c1", nc)
-    theta = ca.SX.sym("theta", len(lay.theta))
-    ufix = ca.SX.sym("ufix", len(INPUTS), M + 1)
-    pfix = ca.SX.sym("pfix", len(params))
-    h = ca.SX.sym("h")
+    x = ca.SX.sym("x", NX)
+    c0, c1, theta = ca.SX.sym("c0", nc), ca.SX.sym("c1", nc), ca.SX.sym("theta", nth)
+    uf0, uf1 = ca.SX.sym("uf0", len(INPUTS)), ca.SX.sym("uf1", len(INPUTS))
+    pfix, dt, s0, s1 = ca.SX.sym("pfix", len(params)), ca.SX.sym("dt"), ca.SX.sym("s0"), ca.SX.sym("s1")
     p = ca.vertcat(*[theta[lay.theta.index(f)] if f in lay.theta else pfix[i] for i, f in enumerate(params.fields)])
-    A = ca.DM(np.array(lay.control_map).reshape(len(INPUTS), nc)) if nc else ca.DM(len(INPUTS), 0)
+    A = ca.DM(np.array(lay.control_map).reshape(len(INPUTS), nc)) if nc else None
 
-    def u_at(j: int) -> ca.SX:
-        # constant controls hold c0 and ramp to c1 over the last sub-step only, so that a time table
-        # replays them exactly through the same linear-in-step inputs
-        c = c0 + (c1 - c0) * (j / M) if lay.linear else (c1 if j == M else c0)
-        return (ca.mtimes(A, c) if nc else 0) + ufix[:, j]
+    def u_at(s: ca.SX, uf: ca.SX) -> ca.SX:
+        return ca.mtimes(A, c0 + (c1 - c0) * s) + uf if nc else uf
 
-    rows = [OUTPUTS.index(n) for n in PATH_OUTPUTS]
+    xn, y = step(x, u_at(s0, uf0), u_at(s1, uf1), p, dt)
+    z = y[[OUTPUTS.index(n) for n in PATH_OUTPUTS]]
+    data = [uf0, uf1, pfix, dt, s0, s1]
+    names = ["uf0", "uf1", "pfix", "dt", "s0", "s1"]
+    sub = ca.Function("sub", [x, c0, c1, theta, *data], ca.cse([xn, z]),
+                      ["x", "c0", "c1", "theta", *names], ["x_next", "z"])
+    S = ca.SX.sym("S", NX, lay.n_decision)
+    q = ca.vertcat(c0, c1, theta)
+    out = ca.vertcat(xn, z)
+    # total derivative: through x (carried in S) plus the direct dependence on (c0, c1, theta)
+    dout = ca.mtimes(ca.jacobian(out, x), S) + ca.horzcat(ca.SX(out.numel(), NX), ca.jacobian(out, q))
+    sens = ca.cse([xn, dout[:NX, :], z, dout[NX:, :]])
+    sub_sens = ca.Function("sub_sens", [x, S, c0, c1, theta, *data], sens,
+                           ["x", "S", "c0", "c1", "theta", *names], ["x_next", "S_next", "z", "S_z"])
+    return sub, sub_sens
+
+
+def interval_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
+    """``phi`` and its Jacobian ``jac_phi`` (CasADi's Jacobian signature: every output against every
+    input, zero blocks for the constant data), as MX chains of the sub-step Functions."""
+    M, nc, nth, nd = lay.substeps, lay.n_controls, len(lay.theta), lay.n_decision
+    sub, sub_sens = substep_functions(lay)
+    x = ca.MX.sym("x", NX)
+    c0, c1, theta = ca.MX.sym("c0", nc), ca.MX.sym("c1", nc), ca.MX.sym("theta", nth)
+    ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
+    pfix, h = ca.MX.sym("pfix", sub.numel_in(6)), ca.MX.sym("h")
+    ins = [x, c0, c1, theta, ufix, pfix, h]
+    in_names = ["x", "c0", "c1", "theta", "ufix", "pfix", "h"]
+    out_names = ["x_end", "X_sub", "Z_sub"]
+    s, dt = lay.fractions(), h / M
+
     xs, zs, xk = [], [], x
-    dt = h / M
     for j in range(M):
         xs.append(xk)
-        xk, y = step(xk, u_at(j), u_at(j + 1), p, dt)
-        zs.append(y[rows])
-    return ca.Function("phi", [x, c0, c1, theta, ufix, pfix, h], [xk, ca.horzcat(*xs), ca.horzcat(*zs)],
-                       ["x", "c0", "c1", "theta", "ufix", "pfix", "h"], ["x_end", "X_sub", "Z_sub"])
+        xk, z = sub(xk, c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1])
+        zs.append(z)
+    phi = ca.Function("phi", ins, [xk, ca.horzcat(*xs), ca.horzcat(*zs)], in_names, out_names)
 
-
-def decision_jacobian(phi: ca.Function) -> ca.Function:
-    """``jac_phi`` in CasADi's Jacobian signature, with zero blocks for the constant data inputs."""
-    ins = phi.sx_in()
-    outs = phi.call(ins)
-    decision = {"x", "c0", "c1", "theta"}
-    ref = phi.jacobian()
+    Sk = ca.MX(ca.horzcat(ca.DM.eye(NX), ca.DM(NX, nd - NX)))
+    xk, S_sub, Z_sens = x, [], []
+    for j in range(M):
+        S_sub.append(Sk)
+        xk, Sk, _, Sz = sub_sens(xk, Sk, c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1])
+        Z_sens.append(Sz)
+    # columns of d = (x0, c0, c1, theta) per decision input; the constant data get zero blocks
+    cols = {"x": (0, NX), "c0": (NX, NX + nc), "c1": (NX + nc, NX + 2 * nc), "theta": (NX + 2 * nc, nd)}
     blocks = []
-    for o in range(phi.n_out()):
-        for i in range(phi.n_in()):
-            if phi.name_in(i) in decision:
-                blocks.append(ca.jacobian(ca.vec(outs[o]), ca.vec(ins[i])))
+    for sens in (Sk, ca.vertcat(*S_sub), ca.vertcat(*Z_sens)):  # d vec(out) / d d, per output
+        for name, arg in zip(in_names, ins):
+            if name in cols:
+                blocks.append(sens[:, cols[name][0]:cols[name][1]])
             else:
-                blocks.append(ca.SX(phi.numel_out(o), phi.numel_in(i)))
-    nominal = [ca.SX.sym(ref.name_in(phi.n_in() + o), phi.sparsity_out(o)) for o in range(phi.n_out())]
-    blocks = ca.cse(blocks)
-    return ca.Function(f"jac_{phi.name()}", ins + nominal, blocks, ref.name_in(), ref.name_out())
+                blocks.append(ca.MX(sens.size1(), arg.numel()))
+    ref = phi.jacobian()
+    nominal = [ca.MX.sym(ref.name_in(phi.n_in() + o), phi.sparsity_out(o)) for o in range(phi.n_out())]
+    jac = ca.Function("jac_phi", ins + nominal, blocks, ref.name_in(), ref.name_out())
+    return phi, jac
 
 
 @lru_cache(maxsize=None)
 def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Function, bool]:
     """The interval Function with its decision Jacobian, compiled and cached on disk when possible
-    (a cache hit builds nothing symbolic)."""
-
-    def make() -> list[ca.Function]:
-        phi = interval_function(lay)
-        phi = ca.Function(phi.name(), phi.sx_in(), ca.cse(phi.call(phi.sx_in())), phi.name_in(), phi.name_out())
-        return [phi, decision_jacobian(phi)]
-
+    (a cache hit builds nothing symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
     if not compile:
-        return make()[0], False
-    funcs, lib = compiled(f"phi_{lay.key}", ["phi", "jac_phi"], make, LARGE_CFLAGS)
+        return interval_functions(lay)[0], False
+    funcs, lib = compiled(f"phi_{lay.key}", ["phi", "jac_phi"], lambda: list(interval_functions(lay)))
     return funcs[0], lib is not None
