@@ -91,7 +91,8 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
 
     def wheel(w: str, fz: Any) -> tuple[Any, Any, Any]:
         c, s, cos_a, sin_a, _, g_tire = kin[w]
-        tf = tire_forces(ops, tps[w], fz, cos_a, sin_a, U[f"brake_{w}"], U[f"throttle_{w}"], r_s, r_r, g_tire)
+        tf = tire_forces(ops, tps[w], fz, cos_a, sin_a, U[f"brake_{w}"], U[f"throttle_{w}"], r_s, r_r,
+                         g_tire if structure.sloped else None, structure.antilock)
         return tf, tf.fx * c - tf.fy * s, tf.fx * s + tf.fy * c
 
     def forces_at(loads: tuple[Any, ...]) -> tuple[Any, Any, Any]:

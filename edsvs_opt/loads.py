@@ -36,10 +36,12 @@ class Geometry:
 def wheel_loads(geo: Geometry, fx_sum: Any, fy_sum: Any) -> tuple[Any, Any, Any, Any]:
     """Loads on LF, RF, LR, RR (N) for tire-force sums ``fx_sum``, ``fy_sum`` (N, vehicle axes)."""
     L = geo.a + geo.b
-    front = (geo.mass * geo.g_z * geo.b - geo.h * fx_sum) / L
-    rear = (geo.mass * geo.g_z * geo.a + geo.h * fx_sum) / L
-    d_f = geo.roll_couple_f * geo.h * fy_sum / geo.track_f
-    d_r = (1 - geo.roll_couple_f) * geo.h * fy_sum / geo.track_r
+    # coefficients first: they hold no force, so a load iteration costs multiplications only
+    k_x = geo.h / L
+    front = geo.mass * geo.g_z * (geo.b / L) - k_x * fx_sum
+    rear = geo.mass * geo.g_z * (geo.a / L) + k_x * fx_sum
+    d_f = (geo.roll_couple_f * geo.h / geo.track_f) * fy_sum
+    d_r = ((1 - geo.roll_couple_f) * geo.h / geo.track_r) * fy_sum
     return front / 2 + d_f, front / 2 - d_f, rear / 2 + d_r, rear / 2 - d_r
 
 

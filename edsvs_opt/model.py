@@ -2,8 +2,9 @@
 
 Everything numeric about a vehicle, its tires, the surface and the driver-input modes lives in ``p``,
 so one built (and compiled) Function serves every vehicle and every sample of a sweep. What changes
-the *expressions* (number of rolloff rows, load iterations, exact or smooth twin) is the
-:class:`ModelStructure`, which is the key of the build cache.
+the *expressions* (number of rolloff rows, load iterations, exact or smooth twin, and whether the
+antilock and the sloped-road holding force can act at all) is the :class:`ModelStructure`, which is
+the key of the build cache.
 """
 
 from __future__ import annotations
@@ -39,6 +40,14 @@ class ModelStructure:
         converged force sums (a change of order dt) and so needs fewer.
     smooth : bool
         False: the exact EDSVS branches. True: the smooth twin, its width the parameter ``smoothing``.
+    antilock : bool
+        False leaves the antilock branch out of the expressions: exact when every ``eta_a`` is 0
+        (:func:`pack_params` refuses a vehicle with antilock for such a structure).
+    sloped : bool
+        False leaves the holding force of braked wheels at rest out: exact on a level road, where it
+        is zero (:func:`pack_params` refuses a grade or cross-slope for such a structure).
+
+    :meth:`fitted` gives the leanest structure that is exact for a vehicle and a surface.
     """
 
     rolloff_rows: int = 5
@@ -46,6 +55,16 @@ class ModelStructure:
     smooth: bool = False
     load_solver: str = "newton"
     corrector_iterations: int = DEFAULT_CORRECTOR_ITERATIONS
+    antilock: bool = True
+    sloped: bool = True
+
+    @classmethod
+    def fitted(cls, vehicle: Vehicle, surface: Surface, **kwargs: object) -> "ModelStructure":
+        """The structure for ``vehicle`` on ``surface``: its rolloff rows, the antilock branch only if
+        some tire has antilock, the holding force only on a sloped road; ``kwargs`` set the rest."""
+        return cls(rolloff_rows=len(vehicle.rolloff.slip),
+                   antilock=any(vehicle.tires[w].antilock > 0 for w in WHEELS),
+                   sloped=surface.grade != 0 or surface.cross_slope != 0, **kwargs)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rolloff_rows, int) and self.rolloff_rows >= 2):
@@ -56,11 +75,15 @@ class ModelStructure:
             raise InputError(f"corrector_iterations = {self.corrector_iterations!r}: expected an integer in 1..50")
         if self.load_solver not in ("newton", "fixed_point"):
             raise InputError(f"load_solver = {self.load_solver!r}: expected 'newton' or 'fixed_point'")
+        for name in ("smooth", "antilock", "sloped"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} = {getattr(self, name)!r}: expected True or False")
 
     @property
     def key(self) -> str:
         return (f"r{self.rolloff_rows}-{self.load_solver}{self.load_iterations}c{self.corrector_iterations}-"
-                f"{'smooth' if self.smooth else 'exact'}")
+                f"{'smooth' if self.smooth else 'exact'}{'' if self.antilock else '-noabs'}"
+                f"{'' if self.sloped else '-level'}")
 
     def params(self) -> Layout:
         """The parameter layout ``p`` for this structure."""
@@ -121,7 +144,15 @@ def pack_params(
     for k in range(structure.rolloff_rows):
         values[f"rolloff_s_{k}"] = vehicle.rolloff.slip[k]
         values[f"rolloff_r_{k}"] = vehicle.rolloff.rolloff[k]
+    if not structure.antilock:
+        for w in WHEELS:
+            if vehicle.tires[w].antilock > 0:
+                raise InputError(f"tire {w} has antilock (eta_a = {vehicle.tires[w].antilock:g}) but the model "
+                                 "structure has no antilock branch: use ModelStructure.fitted(vehicle, surface)")
     g1, g2, gn = surface.gravity_components_mps2()
+    if not structure.sloped and (g1 != 0 or g2 != 0):
+        raise InputError(f"the surface is sloped (grade {surface.grade:g}, cross-slope {surface.cross_slope:g}) but "
+                         "the model structure is for a level road: use ModelStructure.fitted(vehicle, surface)")
     values |= {"g1_mps2": g1, "g2_mps2": g2, "gn_mps2": gn, "friction_factor": surface.friction_factor,
                "smoothing": smoothing}
     return structure.params().pack(values)

@@ -26,8 +26,7 @@ ROLL_PITCH_LIMIT_RAD = math.radians(15.0)
 
 def model_structure(problem: Problem) -> ModelStructure:
     """The exact model's structure for a problem."""
-    return ModelStructure(rolloff_rows=len(problem.vehicle.rolloff.slip),
-                          load_iterations=problem.simulation.load_iterations)
+    return ModelStructure.fitted(problem.vehicle, problem.surface, load_iterations=problem.simulation.load_iterations)
 
 
 def problem_params(problem: Problem, structure: ModelStructure, smoothing: float = 0.0) -> np.ndarray:

@@ -15,13 +15,14 @@ from .ops import Exact
 def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any]) -> Any:
     """Piecewise-linear ``y(x)`` through ``(xs[i], ys[i])``, the end values held beyond the table.
 
-    Written as ``y0 + sum_i slope_i * (clamp(x, xs[i], xs[i+1]) - xs[i])``, which equals linear
-    interpolation for strictly increasing ``xs`` and needs no index search.
+    Written as a sum of hinges, ``y0 + sum_i (k_i - k_{i-1}) max(x - xs[i], 0)`` with ``k_i`` the slope of
+    segment ``i`` (``k_{-1} = k_{n-1} = 0``: the end values are held). It equals linear interpolation
+    for strictly increasing ``xs``, needs no index search and costs one ``max`` per breakpoint.
 
     Parameters
     ----------
     ops : Exact
-        Operator set (exact or smooth clamps).
+        Operator set (exact or smooth hinges).
     x : scalar or symbol
         Where to evaluate.
     xs, ys : sequences of equal length >= 1
@@ -29,8 +30,9 @@ def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any]) -> Any:
     """
     if len(xs) != len(ys) or len(xs) == 0:
         raise ValueError(f"table needs equal, non-zero lengths, got {len(xs)} and {len(ys)}")
-    y = ys[0]
-    for i in range(len(xs) - 1):
-        slope = (ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i])
-        y = y + slope * (ops.min(ops.max(x, xs[i]), xs[i + 1]) - xs[i])
+    slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)] + [0.0]
+    y, k_prev = ys[0], 0.0
+    for xi, k in zip(xs, slopes):
+        y = y + (k - k_prev) * ops.max(x - xi, 0.0)
+        k_prev = k
     return y

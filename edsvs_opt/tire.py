@@ -83,7 +83,7 @@ def fiala_lateral(ops: Exact, tp: TireParams, fz: Any, sin_a: Any) -> tuple[Any,
     ``F_y = -mu_p F_z (a - a|a|/3 + a^3/27) (1 + IsDual)``.
     """
     mu_fz = tp.mu_p * ops.max(fz, FZ_FLOOR_N)
-    ab = tp.c_alpha * sin_a / mu_fz
+    ab = (tp.c_alpha * sin_a / tp.mu_p) / ops.max(fz, FZ_FLOOR_N)  # the load-free factor is computed once
     abs_ab = ops.abs(ab)
     cubic = -mu_fz * (ab - ab * abs_ab / 3.0 + ab**3 / 27.0) * tp.n_tires
     saturated = -mu_fz * tp.n_tires * ops.sign(ab)
@@ -103,6 +103,7 @@ def tire_forces(
     rolloff_slip: Sequence[Any],
     rolloff: Sequence[Any],
     gravity: tuple[Any, Any, Any] | None = None,
+    antilock: bool = True,
 ) -> TireForces:
     """Forces of one tire position from its load, slip angle and driver commands.
 
@@ -122,9 +123,12 @@ def tire_forces(
         The slip-vs-rolloff table.
     gravity : (g_x, g_y, g_z) in tire axes, optional
         Enables the holding force of a braked wheel at rest (see :func:`holding_force`).
+    antilock : bool
+        False leaves the antilock branch out (exact when ``tp.eta_a`` is 0).
     """
     fz = fz_position / tp.n_tires  # per-tire load: the seed's F_z
     fz_pos_g = ops.max(fz, FZ_FLOOR_N) * tp.n_tires  # F_z (1 + IsDual), guarded
+    inv_fz = 1.0 / fz_pos_g  # one division per evaluation; the margins below are multiplied by it
 
     # Attempted longitudinal force, with sign.fsx: throttle along the heading, brake against rolling.
     rolling_dir = ops.sign(cos_a)
@@ -144,7 +148,7 @@ def tire_forces(
 
     # Rolling: slip S = (mu_x / mu_p) mu_slip and the rolloff of the lateral force.
     def rolloff_at(abs_fx: Any) -> Any:
-        slip = abs_fx / fz_pos_g / tp.mu_p * tp.mu_slip
+        slip = abs_fx * inv_fz * (tp.mu_slip / tp.mu_p)
         return lerp_table(ops, slip, rolloff_slip, rolloff)
 
     fx_roll = fx_att
@@ -155,14 +159,17 @@ def tire_forces(
     fy_lock = -tp.mu_s * sin_a * fz_pos_g
 
     # Antilock, only for a braking attempt (force against the rolling direction).
-    eta = tp.eta_a * ops.indicator(-fx_att * rolling_dir / fz_pos_g)
-    fx_abs = fx_lock + (tp.mu_p - tp.mu_s) * abs_cos * fz_pos_g * sign_fsx * eta
-    fy_abs = fy_lock + (fy_fiala * rolloff_at(ops.abs(fx_abs)) - fy_lock) * eta
+    if antilock:
+        eta = tp.eta_a * ops.indicator(-fx_att * rolling_dir * inv_fz)
+        fx_abs = fx_lock + (tp.mu_p - tp.mu_s) * abs_cos * fz_pos_g * sign_fsx * eta
+        fy_abs = fy_lock + (fy_fiala * rolloff_at(ops.abs(fx_abs)) - fy_lock) * eta
+    else:
+        fx_abs, fy_abs = fx_lock, fy_lock
 
     # Locked or spinning when |F_x| >= F_max (a 100 % lock-up demand equals F_max at alpha = 0: the
     # ops' tie shift keeps that tie locked despite rounding, and in the smooth twin) and a force is
     # attempted at all.
-    lock_margin = (abs_fx_att - f_max) / fz_pos_g + ops.tie
+    lock_margin = (abs_fx_att - f_max) * inv_fz + ops.tie
     locked = ops.indicator(lock_margin) * ops.positive(abs_fx_att)
     fx = fx_roll + (fx_abs - fx_roll) * locked
     fy = fy_roll + (fy_abs - fy_roll) * locked
@@ -187,7 +194,7 @@ def holding_force(
     """
     gx, gy, gz = gravity
     at_rest = 1 - cos_a * cos_a - sin_a * sin_a
-    demand_x, demand_y = -gx * fz_position / gz, -gy * fz_position / gz
+    demand_x, demand_y = (-gx / gz) * fz_position, (-gy / gz) * fz_position
     slope = ca.sqrt(gx * gx + gy * gy + 1e-30) / gz  # tan of the slope; the 1e-30 keeps AD finite on the level
     demand = slope * ops.max(fz_position, 0)
     available = ops.min(f_brake, tp.mu_s * ops.max(fz_position, 0))

@@ -105,8 +105,8 @@ class Transcription:
         self.profiles = profiles(pr)
         self.theta = theta_fields(pr)
         self.tau_unknown = "edr_time_offset" in rec.unknowns
-        self.structure = ModelStructure(rolloff_rows=len(pr.vehicle.rolloff.slip), smooth=True,
-                                        load_iterations=rec.load_iterations, corrector_iterations=1)
+        self.structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True,
+                                               load_iterations=rec.load_iterations, corrector_iterations=1)
         nc = len(self.profiles)
         self.nc_nodes = self.N + 1
         lay = IntervalLayout(self.structure, self.M, nc, tuple(map(tuple, control_map(self.profiles))), self.linear,
