@@ -56,7 +56,8 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
     x, u, p : SX/MX column vectors
         In the layouts :data:`STATES`, :data:`INPUTS` and ``structure.params()``.
     guess : (fx, fy), optional
-        Start of the load iteration (tire-force sums, N); default: the sums that balance gravity.
+        Start of the load iteration (tire-force sums, N); default: gravity balanced, plus the
+        lateral force ``m u r`` of a quasi-steady turn.
     iterations : int, optional
         Load iterations; default ``structure.load_iterations``.
 
@@ -100,7 +101,9 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
         return sum(o[1] for o in out.values()), sum(o[2] for o in out.values()), out
 
     geo = Geometry(m, gz, a, b, h, P.track_f_m, P.track_r_m, P.roll_couple_f)
-    fx0, fy0 = guess if guess is not None else (-m * gx, -m * gy)
+    # cold start: gravity balanced, plus the lateral force of a quasi-steady turn (v' = 0 in the
+    # equations below: sum F_y = m (u r - g_y)); it saves Newton about an iteration in a turn
+    fx0, fy0 = guess if guess is not None else (-m * gx, m * (X.u_mps * X.r_radps - gy))
     k = iterations or structure.load_iterations
     if structure.load_solver == "newton":
         loads, per_tire, residual = newton_loads(geo, forces_at, fx0, fy0, k, lambda i, fz: wheel(WHEELS[i], fz)[1:])
@@ -115,13 +118,18 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
 
     cpsi, spsi = ca.cos(X.psi_rad), ca.sin(X.psi_rad)
     speed = ops.norm2(X.u_mps, X.v_mps)
+    # EDSVS halts at rest; the smooth twin comes to rest smoothly instead (see model.rest_blend_speed)
+    moving = 1.0
+    if structure.smooth:
+        s2 = X.u_mps**2 + X.v_mps**2 + (X.r_radps * (a + b) / 2) ** 2
+        moving = s2 / (s2 + P.rest_blend_mps**2 + 1e-12)
     xdot = STATES.pack({
         "x_m": X.u_mps * cpsi - X.v_mps * spsi,
         "y_m": X.u_mps * spsi + X.v_mps * cpsi,
         "psi_rad": X.r_radps,
-        "u_mps": ax + X.v_mps * X.r_radps,
-        "v_mps": ay - X.u_mps * X.r_radps,
-        "r_radps": r_dot,
+        "u_mps": (ax + X.v_mps * X.r_radps) * moving,
+        "v_mps": (ay - X.u_mps * X.r_radps) * moving,
+        "r_radps": r_dot * moving,
         "s_m": speed,
     })
 

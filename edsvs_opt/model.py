@@ -21,6 +21,19 @@ from .vehicle import Vehicle
 
 DEFAULT_LOAD_ITERATIONS = 4
 DEFAULT_CORRECTOR_ITERATIONS = 2
+REST_BLEND_SPEED_PER_STEP = 30.0
+"""The smooth twin's rest blend speed per second of integrator step, m/s per s (0.3 m/s at 10 ms)."""
+
+
+def rest_blend_speed(dt: float) -> float:
+    """Speed (m/s) below which the smooth twin comes to rest, for an integrator step ``dt`` (s).
+
+    Near rest a rolling tire's lateral force is a stiff damper (of rate ``C_alpha / (m u)``); the
+    smooth twin scales the accelerations by ``s^2 / (s^2 + v_0^2)`` (``s`` the speed including the yaw
+    rate times half the wheelbase), the smooth form of EDSVS's halt at rest, and with
+    ``v_0 = 30 dt`` that rate stays inside the explicit step's stability region.
+    """
+    return REST_BLEND_SPEED_PER_STEP * dt
 
 
 @dataclass(frozen=True)
@@ -96,7 +109,7 @@ class ModelStructure:
         fields += list(per_wheel("brake_mode")) + list(per_wheel("throttle_mode"))
         fields += [f"rolloff_s_{k}" for k in range(self.rolloff_rows)]
         fields += [f"rolloff_r_{k}" for k in range(self.rolloff_rows)]
-        fields += ["g1_mps2", "g2_mps2", "gn_mps2", "friction_factor", "smoothing"]
+        fields += ["g1_mps2", "g2_mps2", "gn_mps2", "friction_factor", "smoothing", "rest_blend_mps"]
         return Layout("parameter", tuple(fields))
 
 
@@ -111,6 +124,7 @@ def pack_params(
     brake_modes: Mapping[str, str] | None = None,
     throttle_modes: Mapping[str, str] | None = None,
     smoothing: float = 0.0,
+    rest_blend_mps: float = 0.0,
 ) -> np.ndarray:
     """The parameter vector ``p`` (SI) for a vehicle on a surface.
 
@@ -120,6 +134,8 @@ def pack_params(
         How each wheel's command is read; default 'lockup' for brakes and 'force' for throttle.
     smoothing : float
         Width of the smooth twin's blends (ignored by the exact model).
+    rest_blend_mps : float
+        The smooth twin's rest blend speed, m/s (see :func:`rest_blend_speed`; ignored by the exact model).
     """
     if len(vehicle.rolloff.slip) != structure.rolloff_rows:
         raise InputError(f"vehicle rolloff table has {len(vehicle.rolloff.slip)} rows, the model structure "
@@ -154,5 +170,5 @@ def pack_params(
         raise InputError(f"the surface is sloped (grade {surface.grade:g}, cross-slope {surface.cross_slope:g}) but "
                          "the model structure is for a level road: use ModelStructure.fitted(vehicle, surface)")
     values |= {"g1_mps2": g1, "g2_mps2": g2, "gn_mps2": gn, "friction_factor": surface.friction_factor,
-               "smoothing": smoothing}
+               "smoothing": smoothing, "rest_blend_mps": rest_blend_mps}
     return structure.params().pack(values)

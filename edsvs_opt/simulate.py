@@ -16,7 +16,7 @@ import numpy as np
 from .build import CHUNK_STEPS, build
 from .errors import InputError
 from .layout import INPUTS, OUTPUTS, STATES, WHEEL_NAMES, WHEELS
-from .model import ModelStructure, pack_params
+from .model import ModelStructure, pack_params, rest_blend_speed
 from .problem import Problem
 from .results import SimulationResult, tire_marks
 
@@ -30,10 +30,11 @@ def model_structure(problem: Problem) -> ModelStructure:
 
 
 def problem_params(problem: Problem, structure: ModelStructure, smoothing: float = 0.0) -> np.ndarray:
-    """The parameter vector of a problem."""
+    """The parameter vector of a problem (a smooth structure's rest blend from the problem's timestep)."""
     d = problem.driver
+    blend = rest_blend_speed(problem.simulation.timestep_s) if structure.smooth else 0.0
     return pack_params(structure, problem.vehicle, problem.surface, d.modes("brake"), d.modes("throttle"),
-                       smoothing=smoothing)
+                       smoothing=smoothing, rest_blend_mps=blend)
 
 
 class ChunkCaller:

@@ -7,11 +7,16 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 import edsvs_opt
 from edsvs_opt.controls import Table
+from edsvs_opt.dynamics import rhs
+from edsvs_opt.layout import OUTPUTS, STATES
+from edsvs_opt.model import ModelStructure
+from edsvs_opt.simulate import problem_params
 from edsvs_opt.surface import G_MPS2, Surface
 from models import C_F, C_R, MU_P, MU_S, all_wheels, problem, sedan
 
@@ -39,6 +44,30 @@ def test_steady_cornering_matches_linear_bicycle_yaw_gain(speed):
     # settled: the last second holds the gain within 0.1 %
     tail = res.state("r_radps")[res.time_s > 7.0]
     assert np.ptp(tail) < 1e-3 * abs(r_expected)
+
+
+def test_cold_load_guess_is_the_steady_cornering_balance():
+    # In a steady turn v' = 0, so the tire forces sum to m u r sideways: the load loop's cold start.
+    # From it one Newton iteration gains about three orders of magnitude over a start from zero force
+    # (the gravity balance of a level road); the coasting car here is close to, not exactly, steady.
+    steer = Table((0.0, 0.3), (0.0, math.radians(3.0)))
+    pr = problem(speed=20.0, steer=steer, end=6.0, out=0.1)
+    res = edsvs_opt.simulate(pr)
+    x, u = res.states[-1], pr.driver.values_at([res.time_s[-1]])[0]
+    assert abs(res.output("ay_mps2")[-1]) > 3.0  # a real turn
+    structure = ModelStructure(rolloff_rows=len(pr.vehicle.rolloff.slip))
+    p = problem_params(pr, structure)
+
+    def residual(guess, iterations):
+        return OUTPUTS.view(np.asarray(ca.evalf(rhs(structure, x, u, p, guess, iterations)[1])).ravel())
+
+    for k in (1, 2):
+        cold, zero = residual(None, k), residual((0.0, 0.0), k)
+        assert cold.load_residual_g < 1e-2 * zero.load_residual_g
+    assert residual(None, 2).load_residual_g < 1e-8
+    y = residual(None, 4)
+    u_, r_ = x[STATES.index("u_mps")], x[STATES.index("r_radps")]
+    assert y.fy_tires_N == pytest.approx(pr.vehicle.mass_kg * u_ * r_, rel=0.02)
 
 
 @pytest.mark.parametrize("speed", [15.0, 25.0])

@@ -69,8 +69,9 @@ class Reconstruction:
     substates : ndarray (states x sub-steps)
         States on the integration grid.
     success : bool
+        The last homotopy stage converged (earlier stages only warm-start it).
     stages : list of dict
-        One IPOPT solve per smoothing width: status, iterations.
+        One IPOPT solve per smoothing width: status, iterations, success.
     channels : dict
         Residuals per evidence channel.
     replay : SimulationResult

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..layout import INPUTS, STATES
-from ..model import pack_params
+from ..model import pack_params, rest_blend_speed
 from ..problem import Problem
 from ..simulate import simulate
 from .guess import control_guess, fixed_inputs, initial_guess, replay_driver
@@ -89,7 +89,7 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
     w0 = np.clip(w0, lbw, ubw)
     # parameters
     pfix = pack_params(tx.structure, pr.vehicle, pr.surface, pr.driver.modes("brake"), pr.driver.modes("throttle"),
-                       smoothing=eps)
+                       smoothing=eps, rest_blend_mps=rest_blend_speed(rec.interval_s / rec.substeps))
     driven = {f for p in tx.profiles for f in p.inputs}
     ufix = fixed_inputs(pr, tx.substep_times, driven).T  # INPUTS x (N M + 1)
     ini = pr.initial
@@ -164,7 +164,8 @@ def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.nda
         C[j] = np.clip(C[j], prof.lower, prof.upper)
     S, gaps, Z = (np.asarray(v) for v in tx.f_traj(ws, params))
     r_ev, r_reg, _ = (np.asarray(v).ravel() for v in tx.f_res(ws, params))
-    ok = all(s["success"] for s in stages) and np.all(np.isfinite(w))
+    # the homotopy's earlier stages only warm-start the last: the last stage's convergence decides
+    ok = stages[-1]["success"] and np.all(np.isfinite(w))
     # replay through the exact model with the same step and the same inputs
     dt = rec.timestep_s
     x0 = X[:, 0]

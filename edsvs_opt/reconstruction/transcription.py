@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..layout import INPUTS, STATES
-from ..model import ModelStructure
+from ..model import ModelStructure, rest_blend_speed
 from ..problem import Problem
 from ..simulate import ROLL_PITCH_LIMIT_RAD
 from ..tables import lerp_table
@@ -339,12 +339,15 @@ def evidence_channels(problem: Problem) -> list[EvidenceChannel]:
         if rs.heading_rad is not None:
             out.append(EvidenceChannel("rest_heading", "rest", T, np.array([rs.heading_rad]),
                                        np.array([rs.sigma_heading_rad]), "rad", state="psi_rad"))
-        out.append(EvidenceChannel("rest_speed", "rest", T, np.zeros(1), np.array([REST_SPEED_SIGMA_MPS]), "m/s"))
+        rec = problem.reconstruction
+        sigma_v = max(REST_SPEED_SIGMA_MPS, rest_blend_speed(rec.interval_s / rec.substeps))
+        out.append(EvidenceChannel("rest_speed", "rest", T, np.zeros(1), np.array([sigma_v]), "m/s"))
     return out
 
 
 REST_SPEED_SIGMA_MPS = 0.05
-"""A rest position means the vehicle is at rest there: final speed 0 with this sigma."""
+"""A rest position means the vehicle is at rest there: final speed 0 with this sigma, or the smooth
+twin's rest blend speed where that is larger (the twin creeps below it, see ``model.rest_blend_speed``)."""
 
 
 def layout_key(problem: Problem) -> str:
