@@ -12,8 +12,10 @@ shrinks with the interval). Measured in one process:
   NLP cache is then cleared once, so that the 80-interval layout is built again like the others;
 * per interval count: the first ``reconstruct`` call for that layout (``build_s_N``: the NLP build
   with the interval Function already loaded; its solve also creates the IPOPT instance, reported as
-  ``first_solve_s_N``), then a second call of the same problem, whose build must come from the cache
-  (``build_time_s == 0``, else the exit status is 1) -> ``iterations_N``, ``solve_s_N``;
+  ``first_solve_s_N``), then ``--repeats`` further calls of the same problem (default 3), whose build
+  must come from the cache (``build_time_s == 0``, else the exit status is 1) -> ``iterations_N``,
+  ``solve_s_N`` (the best of the repeats, as ``timeit`` reports: the machine is shared, and noise only
+  adds time) and ``solve_median_s_N``;
 * where the second solve's time goes, from IPOPT's stats summed over the homotopy stages: the
   constraint Jacobian ``jac_g`` (the compiled interval Jacobians) against the other NLP functions,
   IPOPT itself (linear solves, line search) and the Python work between stages.
@@ -44,6 +46,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
 from edsvs_opt.build import cache_dir  # noqa: E402
@@ -129,10 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep-cache", action="store_true",
                     help="use $EDSVS_OPT_CACHE (or ~/.cache/edsvs_opt) instead of a new empty cache: the cold "
                          "build then only includes the C compile if the library is not there yet")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="cached solves per layout, the best reported (default 3, --quick 1)")
     ap.add_argument("--budget-s", type=float, default=180.0,
                     help="a layout whose first call takes longer gets no second solve; larger ones are skipped")
     args = ap.parse_args(argv)
     counts = QUICK_INTERVALS if args.quick else FULL_INTERVALS
+    args.repeats = args.repeats or (1 if args.quick else 3)
+    if args.repeats < 1:
+        ap.error(f"--repeats {args.repeats}: expected at least 1")
 
     tmp_cache = None
     if not args.keep_cache:
@@ -176,6 +184,7 @@ def _run(args, counts: tuple[int, ...]) -> int:
     stop_reason = ""
     for n in counts:
         row = {"status": "skipped", "iterations": NAN, "build_s": NAN, "first_solve_s": NAN, "solve_s": NAN,
+               "solve_median_s": NAN,
                "success": NAN, "speed": NAN, "ci_lo": NAN, "ci_hi": NAN, "wall_s": NAN, "breakdown": {}}
         results[n] = row
         if stop_reason:
@@ -193,8 +202,10 @@ def _run(args, counts: tuple[int, ...]) -> int:
                       f"{r1.solve_time_s:.2f} s, {r1.iterations} iterations, success={r1.success}) exceeds the "
                       f"{args.budget_s:g} s budget: no second solve, larger layouts skipped")
                 continue
-            r2, wall2, recorder = _timed_reconstruct(problem, recorder_for=r1.transcription)
-            if r2.build_time_s != 0.0:
+            runs = [_timed_reconstruct(problem, recorder_for=r1.transcription) for _ in range(args.repeats)]
+            r2, wall2, recorder = min(runs, key=lambda run: run[0].solve_time_s)  # best of the repeats
+            row["solve_median_s"] = float(np.median([run[0].solve_time_s for run in runs]))
+            if any(run[0].build_time_s != 0.0 for run in runs):
                 failures.append(f"{n} intervals: the second call rebuilt the NLP (build_time_s = "
                                 f"{r2.build_time_s:.3f} s, expected 0 from the in-process cache)")
             row.update(status="ok" if r2.success else "unsuccessful", iterations=float(r2.iterations),
@@ -213,7 +224,8 @@ def _run(args, counts: tuple[int, ...]) -> int:
 
     # ------------------------------------------------------------------------------ tables
     print()
-    print("second solve of each layout (build cached); build = first call's NLP build, interval Function loaded")
+    print(f"cached solves of each layout, best of {args.repeats} (build cached); build = first call's NLP build, "
+          "interval Function loaded")
     head = (f"{'intervals':>9} {'dt ms':>6} {'iter':>5} {'build s':>8} {'1st solve s':>11} {'solve s':>8} "
             f"{'s/iter':>8} {'ms/iter/intv':>12} {'success':>7}  {'initial speed m/s (mph)':>24}  95 % CI m/s")
     print(head)
@@ -232,7 +244,7 @@ def _run(args, counts: tuple[int, ...]) -> int:
               f"{status}")
 
     print()
-    print("where the second solve's time goes (IPOPT stats, summed over the homotopy stages), s and % of solve")
+    print("where the best cached solve's time goes (IPOPT stats, summed over the homotopy stages), s and % of solve")
     head = (f"{'intervals':>9} {'solve s':>8} {'jac_g':>15} {'jac_g calls':>11} {'ms/call/intv':>12} "
             f"{'other NLP fns':>15} {'IPOPT itself':>15} {'outside IPOPT':>15}")
     print(head)
@@ -267,6 +279,7 @@ def _run(args, counts: tuple[int, ...]) -> int:
         row = results.get(n, {})
         kv[f"iterations_{n}"] = _fmt(row.get("iterations", NAN), ".0f")
         kv[f"solve_s_{n}"] = _fmt(row.get("solve_s", NAN), ".4f")
+        kv[f"solve_median_s_{n}"] = _fmt(row.get("solve_median_s", NAN), ".4f")
         kv[f"build_s_{n}"] = _fmt(row.get("build_s", NAN), ".4f")
         kv[f"first_solve_s_{n}"] = _fmt(row.get("first_solve_s", NAN), ".4f")
         kv[f"jac_g_s_{n}"] = _fmt(row.get("breakdown", {}).get("jac_g", NAN), ".4f")
