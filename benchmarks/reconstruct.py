@@ -68,9 +68,9 @@ class StageRecorder:
     """Stands in for the built IPOPT solver during one ``reconstruct`` call and keeps, per solver
     call (one per homotopy stage), its wall time and IPOPT's stats (``stats()`` only holds the last)."""
 
-    def __init__(self, solver):
+    def __init__(self, solver, calls: list | None = None):
         self.solver = solver
-        self.calls: list[tuple[float, dict]] = []
+        self.calls: list[tuple[float, dict]] = [] if calls is None else calls  # shared by a layout's solvers
 
     def __call__(self, *args, **kwargs):
         t0 = time.perf_counter()
@@ -88,18 +88,22 @@ def _with_intervals(problem, n: int):
 
 def _timed_reconstruct(problem, recorder_for=None):
     """``reconstruct`` (compiled, quiet) and its wall time; with ``recorder_for`` (a built
-    Transcription) its print-level-0 solver is wrapped in a StageRecorder for the call."""
-    recorder = None
-    if recorder_for is not None and 0 in getattr(recorder_for, "solvers", {}):
-        recorder = StageRecorder(recorder_for.solvers[0])
-        recorder_for.solvers[0] = recorder
+    Transcription) its solvers (one per stage iteration limit) are wrapped in StageRecorders that
+    share one list of calls for the call."""
+    recorder, wrapped = None, {}
+    solvers = getattr(recorder_for, "solvers", {}) if recorder_for is not None else {}
+    if solvers:
+        calls: list[tuple[float, dict]] = []
+        wrapped = {k: StageRecorder(s, calls) for k, s in solvers.items()}
+        solvers.update(wrapped)
+        recorder = next(iter(wrapped.values()))
     try:
         t0 = time.perf_counter()
         r = edsvs_opt.reconstruct(problem, compile=True, verbose=False)
         wall = time.perf_counter() - t0
     finally:
-        if recorder is not None:
-            recorder_for.solvers[0] = recorder.solver
+        for k, rec in wrapped.items():
+            solvers[k] = rec.solver
     return r, wall, recorder
 
 

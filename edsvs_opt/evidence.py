@@ -203,6 +203,9 @@ class ReconstructionSettings:
         the control grid).
     bounds : dict name -> (lo, hi)
         Tightened bounds (SI) of unknowns.
+    max_iterations, stage_max_iterations : int
+        IPOPT iteration limits of the last smoothing stage and of each stage before it (which only
+        warm-starts the last; at most ``max_iterations``).
     """
 
     unknowns: tuple[str, ...]
@@ -215,6 +218,7 @@ class ReconstructionSettings:
     rate_scales: dict = field(default_factory=dict)
     bounds: dict = field(default_factory=dict)
     max_iterations: int = 200
+    stage_max_iterations: int = 60
     load_iterations: int = 2
     tolerance: float = 1e-7
 

@@ -229,6 +229,7 @@ def test_defaults(tmp_path):
     assert (r.intervals, r.substeps, r.controls, r.brake_groups) == (80, 5, "linear", "axle")
     assert r.smoothing == (0.05, 0.01)
     assert (r.max_iterations, r.load_iterations, r.tolerance) == (200, 2, 1e-7)
+    assert r.stage_max_iterations == 60
     assert r.rate_scales == {} and r.bounds == {}
     tr = p.evidence.track
     assert tr.point_m == (0.0, 0.0)
@@ -376,6 +377,7 @@ def test_empty_evidence(tmp_path):
     ("intervals", 80.0, "80.0"), ("intervals", True, "True"), ("substeps", 0, "= 0:"), ("horizon", "4 m", "'4 m'"),
     ("horizon", "-1 s", "'-1 s'"), ("horizon", "200 s", "'200 s'"), ("smoothing", [0.05, 2], "[0.05, 2"),
     ("smoothing", "0.05", "'0.05'"), ("max_iterations", 0, "= 0:"), ("load_iterations", 51, "= 51:"),
+    ("stage_max_iterations", 0, "= 0:"), ("stage_max_iterations", 2.5, "2.5"),
     ("tolerance", 0, "= 0:"), ("tolerance", "1e-8", "'1e-8'"),
 ])
 def test_bad_reconstruction_values(tmp_path, key, value, shown):

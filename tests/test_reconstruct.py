@@ -37,7 +37,7 @@ def _problem(truth, noise: float = 0.0, seed: int = 0, intervals: int = 80, **se
     sigma = noise if noise > 0 else 0.005  # noise-free data: a small sigma so the data, not the prior, decide
     track = Track(t, Channel(x, sigma, "x"), Channel(y, sigma, "y"))
     rec = ReconstructionSettings(unknowns=("initial_speed", "steer"), horizon_s=T, intervals=intervals, substeps=5,
-                                 smoothing=(0.01,), **settings)
+                                 **({"smoothing": (0.01,)} | settings))
     # the prior initial speed is deliberately wrong: it is an unknown
     return replace(TRUTH, evidence=Evidence(track=track), reconstruction=rec,
                    initial=replace(TRUTH.initial, speed_mps=15.0),
@@ -103,6 +103,15 @@ def test_coverage_over_noisy_seeds_is_near_95_percent(truth):
         lo, hi = rec.initial_speed_ci95_mps
         inside += lo < v0 < hi
     assert inside >= 9  # binomial(12, 0.95): P(inside <= 8) < 0.2 %
+
+
+def test_stages_before_the_last_only_warm_start_it(truth):
+    # the first stage is cut at 2 iterations (not converged), yet the last converges: a success
+    rec = edsvs_opt.reconstruct(_problem(truth, intervals=40, smoothing=(0.05, 0.01), stage_max_iterations=2))
+    first, last = rec.stages
+    assert first["iterations"] == 2 and not first["success"]
+    assert last["success"] and rec.success, rec.messages
+    assert abs(rec.initial_speed_mps - truth.output("speed_mps")[0]) < 1e-3
 
 
 def test_failed_solve_returns_diagnostics_in_physics_words(truth):

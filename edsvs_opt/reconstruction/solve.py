@@ -134,8 +134,11 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
     t0 = time.perf_counter()
-    solver = tx.solver(5 if verbose else 0)
-    for eps in rec.smoothing:
+    level = 5 if verbose else 0
+    for k, eps in enumerate(rec.smoothing):
+        # the stages before the last only warm-start it: they get the (lower) stage limit
+        last = k == len(rec.smoothing) - 1
+        solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations))
         scale, params, lbw, ubw, w0 = _vectors(tx, problem, eps, guess, C0)
         start = (w0 if w is None else w) / scale
         kw: dict[str, Any] = {"x0": start, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,

@@ -277,12 +277,15 @@ class Transcription:
         self.f_jac = ca.Function("residual_jacobian", [ws, params], [J, ca.jacobian(g, ws), g])
         self.f_traj = ca.Function("trajectory", [ws, params], [S, gaps, Z_sub])
 
-    def solver(self, print_level: int = 0) -> Any:
-        """The IPOPT solver (built once per print level)."""
-        if print_level not in self.solvers:
-            opts = {**self.opts, "ipopt": {**self.opts["ipopt"], "print_level": print_level}}
-            self.solvers[print_level] = ca.nlpsol("reconstruction", "ipopt", self.nlp, opts)
-        return self.solvers[print_level]
+    def solver(self, print_level: int = 0, max_iterations: int | None = None) -> Any:
+        """The IPOPT solver (built once per print level and iteration limit; default the settings')."""
+        key = print_level if max_iterations is None else (print_level, max_iterations)
+        if key not in self.solvers:
+            ipopt = {**self.opts["ipopt"], "print_level": print_level}
+            if max_iterations is not None:
+                ipopt["max_iter"] = max_iterations
+            self.solvers[key] = ca.nlpsol("reconstruction", "ipopt", self.nlp, {**self.opts, "ipopt": ipopt})
+        return self.solvers[key]
 
     def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n_eq = self.n_gap + self.n_init

@@ -1,0 +1,48 @@
+"""The shooting interval: the compiled chain of sub-step sensitivities equals CasADi's own AD."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import edsvs_opt
+from edsvs_opt.model import pack_params
+from edsvs_opt.reconstruction.interval import IntervalLayout, compiled_interval
+from edsvs_opt.reconstruction.transcription import Transcription
+from edsvs_opt.reconstruction.unknowns import control_map
+
+PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "reconstruction" / "lane_change_video.toml"
+DECISION = ("x", "c0", "c1", "theta")
+
+
+@pytest.mark.parametrize("linear", [True, False])
+def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
+    pr = edsvs_opt.load_problem(PROBLEM)
+    tx = Transcription(pr, compile=False)
+    lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), linear,
+                         tx.theta)
+    phi_c, compiled = compiled_interval(lay, True)
+    phi_u, _ = compiled_interval(lay, False)
+    if not compiled:
+        pytest.skip("no C compiler")
+    p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
+    x0 = np.array([1.0, -0.5, 0.05, 20.0, 0.3, 0.1, 3.0])  # x, y, psi, u, v, r, s
+    c0, c1 = np.full(lay.n_controls, 0.02), np.full(lay.n_controls, -0.01)
+    args = [x0, c0, c1, np.zeros(len(tx.theta)), np.zeros((phi_u.size1_in(4), tx.M + 1)), p, 0.05]
+    for a, b in zip(phi_c(*args), phi_u(*args)):
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-12)
+    jc, ju = phi_c.jacobian(), phi_u.jacobian()
+    outs = phi_u(*args)
+    got, want = jc(*args, *outs), ju(*args, *outs)
+    checked = 0
+    for k in range(jc.n_out()):
+        name = jc.name_out(k)  # jac_<output>_<input>
+        if not name.endswith(tuple(f"_{d}" for d in DECISION)):
+            continue  # the constant data (ufix, pfix, h) are never differentiated
+        a, b = np.array(ca.densify(got[k])), np.array(ca.densify(want[k]))
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(b).max(initial=0)))
+        checked += a.size
+    assert checked > 0
