@@ -40,25 +40,35 @@ def problem_params(problem: Problem, structure: ModelStructure, smoothing: float
 class ChunkCaller:
     """Calls a chunk Function on numpy memory through CasADi's buffer interface (no DM conversion).
 
-    The arrays bound to the buffer live as long as this object, so the compiled code never reads
-    freed memory. Arguments and results are (columns x rows) C-contiguous arrays: CasADi's
-    column-major ``rows x columns`` matrices.
+    Arguments are copied into arrays owned by this object; results are written straight into the
+    caller's arrays (rows ``(columns x rows)`` C-contiguous: CasADi's column-major matrices), so a run
+    neither copies nor stacks its chunks. The compiled code only ever sees memory that outlives the
+    call: the bound arrays are kept here until the next ``into``.
     """
 
     def __init__(self, f: "ca.Function") -> None:
         self.args = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
-        self.res = [np.zeros((f.size2_out(i), f.size1_out(i))) for i in range(f.n_out())]
+        self.shapes = [(f.size2_out(i), f.size1_out(i)) for i in range(f.n_out())]
         self.buf, self.trigger = f.buffer()
         for i, a in enumerate(self.args):
             self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
+        self.bound: list[np.ndarray] = []
 
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+    def into(self, outs: list[np.ndarray], *args: np.ndarray) -> None:
+        """Evaluate with ``args`` and write result ``i`` into ``outs[i]`` (C-contiguous, its shape)."""
+        for i, (o, shape) in enumerate(zip(outs, self.shapes)):
+            if o.shape != shape or not o.flags.c_contiguous:
+                raise ValueError(f"result {i}: expected a C-contiguous {shape} array, got {o.shape}")
+            self.buf.set_res(i, memoryview(o.reshape(-1)))
+        self.bound = list(outs)
         for dst, src in zip(self.args, args):
             dst[...] = np.reshape(src, dst.shape)
         self.trigger()
-        return [r.copy() for r in self.res]
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        outs = [np.empty(shape) for shape in self.shapes]
+        self.into(outs, *args)
+        return outs
 
 
 def _check_start(problem: Problem, y0: np.ndarray) -> None:
@@ -162,35 +172,40 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
 
     dt, n, C = sim.timestep_s, sim.n_steps, CHUNK_STEPS
     call = ChunkCaller(built.sim_chunk)
-    xs, ys, us = [x0[None, :]], [], []
-    k, x = 0, x0
+    # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
+    # k, row k of Y the outputs there; each chunk writes its rows in place
+    X_all = np.empty((n + C + 1, len(x0)))
+    Y_all = np.empty((n + C + 1, len(y0)))
+    X_all[0] = x0
+    U_time = None if distance else drv.values_at(np.arange(n + C + 1) * dt)
+    k = 0
     termination, messages = "end_time", []
     while k < n:
+        outs = [X_all[k + 1:k + 1 + C], Y_all[k:k + C]]
         if distance:
-            Xc, Yc = call(x, table, p, dt)
+            call.into(outs, X_all[k], table, p, dt)
         else:
-            U = drv.values_at((k + np.arange(C + 1)) * dt)
-            Xc, Yc = call(x, U[:-1], U[1:], p, dt)
+            call.into(outs, X_all[k], U_time[k:k + C], U_time[k + 1:k + C + 1], p, dt)
         m = min(C, n - k)
-        Xc, Yc = Xc[:m], Yc[:m]
-        before = np.vstack([x[None, :], Xc])  # states before step j (row j) and after the last step
-        Uc = drv.values_at(STATES.view(before[:-1].T).s_m) if distance else U[:m]
-        j, term, msg = _first_event(problem, before, Yc, Uc, k * dt)
+        before = X_all[k:k + m + 1]  # states before step j (row j) and after the last step
+        Uc = drv.values_at(STATES.view(before[:-1].T).s_m) if distance else U_time[k:k + m]
+        j, term, msg = _first_event(problem, before, Y_all[k:k + m], Uc, k * dt)
         if j >= 0:
-            xs.append(Xc[:j]), ys.append(Yc[:j]), us.append(Uc[:j])
             termination, k = term, k + j
             messages.append(msg)
             break
-        xs.append(Xc), ys.append(Yc), us.append(Uc)
-        k, x = k + m, Xc[-1]
+        k += m
     else:
         messages.append(f"end time reached at t = {n * dt:.3f} s")
 
-    X = np.vstack(xs)
-    U_steps = np.vstack(us) if us else np.zeros((0, len(INPUTS)))
+    X = X_all[:k + 1]
+    if k == 0:
+        U_steps = np.zeros((0, len(INPUTS)))
+    else:
+        U_steps = drv.values_at(STATES.view(X[:-1].T).s_m) if distance else U_time[:k]
     u_last = U_steps[-1] if len(U_steps) else u_start
-    y_last = np.asarray(built.outputs(X[-1], u_last, p)[1]).ravel()
-    Y = np.vstack(ys + [y_last[None, :]])
+    Y_all[k] = np.asarray(built.outputs(X[-1], u_last, p)[1]).ravel()
+    Y = Y_all[:k + 1]
     U_all = np.vstack([U_steps, u_last[None, :]])
     t = np.arange(len(X)) * dt
     marks = tire_marks(problem.vehicle, t, X, Y, sim.output_every)

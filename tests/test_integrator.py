@@ -17,7 +17,8 @@ from edsvs_opt.dynamics import rhs
 from edsvs_opt.integrator import ORDER, outputs_function, step_function
 from edsvs_opt.layout import INPUTS, OUTPUTS, STATES
 from edsvs_opt.model import ModelStructure, pack_params
-from edsvs_opt.simulate import model_structure, problem_params
+from edsvs_opt.build import CHUNK_STEPS
+from edsvs_opt.simulate import ChunkCaller, model_structure, problem_params
 from edsvs_opt.surface import Surface
 from models import all_wheels, problem, sedan
 
@@ -102,6 +103,30 @@ def test_mapaccum_simulation_equals_a_python_loop_over_the_step():
     for k in range(n):
         x = np.array(step(x, U[k], U[k + 1], p, pr.simulation.timestep_s)[0]).ravel()
     np.testing.assert_allclose(res.states[-1], x, rtol=1e-12, atol=1e-12)
+
+
+def test_chunks_stitch_into_one_run():
+    # 2,500 steps: two whole compiled chunks and a partial third, written in place; every output row
+    # equals the same steps taken one at a time
+    pr = _lane_change(1e-3, end=2.5)
+    assert pr.simulation.n_steps > 2 * CHUNK_STEPS
+    res = edsvs_opt.simulate(pr)
+    st = model_structure(pr)
+    step, p, dt = build(st).step, problem_params(pr, st), pr.simulation.timestep_s
+    U = pr.driver.values_at(np.arange(pr.simulation.n_steps + 1) * dt)
+    x, rows = pr.initial.vector(), {0: pr.initial.vector()}
+    for k in range(pr.simulation.n_steps):
+        x = np.array(step(x, U[k], U[k + 1], p, dt)[0]).ravel()
+        rows[k + 1] = x
+    want = np.array([rows[int(round(t / dt))] for t in res.time_s])
+    np.testing.assert_allclose(res.states, want, rtol=1e-12, atol=1e-10)
+
+
+def test_chunk_caller_refuses_a_result_array_of_the_wrong_shape():
+    pr = _lane_change(1e-3, end=0.1)
+    call = ChunkCaller(build(model_structure(pr)).sim_chunk)
+    with pytest.raises(ValueError, match=r"result 0: expected a C-contiguous \(1000, 7\) array, got \(999, 7\)"):
+        call.into([np.empty((999, 7)), np.empty((1000, len(OUTPUTS)))], pr.initial.vector())
 
 
 def test_step_outputs_are_the_outputs_at_the_step_start():
