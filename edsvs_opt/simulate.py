@@ -9,6 +9,7 @@ assumptions at t = 0 is refused with an :class:`InputError` before the run.
 from __future__ import annotations
 
 import math
+import threading
 
 import casadi as ca
 import numpy as np
@@ -69,6 +70,22 @@ class ChunkCaller:
         outs = [np.empty(shape) for shape in self.shapes]
         self.into(outs, *args)
         return outs
+
+
+_WORK = threading.local()
+
+
+def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """This thread's full-resolution state and output arrays, reused from run to run.
+
+    A fresh multi-megabyte array costs a page fault per 4 kB page at its first touch, about as long
+    as the compiled chunks take to fill it; the result keeps copies of the rows it needs only.
+    """
+    X, Y = getattr(_WORK, "X", None), getattr(_WORK, "Y", None)
+    if X is None or X.shape[0] < rows or X.shape[1] != nx or Y.shape[1] != ny:
+        X, Y = np.empty((rows, nx)), np.empty((rows, ny))
+        _WORK.X, _WORK.Y = X, Y
+    return X[:rows], Y[:rows]
 
 
 def _check_start(problem: Problem, y0: np.ndarray) -> None:
@@ -174,8 +191,7 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     call = ChunkCaller(built.sim_chunk)
     # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
     # k, row k of Y the outputs there; each chunk writes its rows in place
-    X_all = np.empty((n + C + 1, len(x0)))
-    Y_all = np.empty((n + C + 1, len(y0)))
+    X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(y0))
     X_all[0] = x0
     U_time = None if distance else drv.values_at(np.arange(n + C + 1) * dt)
     k = 0
