@@ -107,23 +107,23 @@ def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], 
     if not lib.exists():
         functions = make()
         directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp_c = tempfile.mkstemp(suffix=".c", dir=directory)
-        os.close(fd)
-        tmp_so = tmp_c[:-2] + ".so"
+        # a private build folder: the C file's name must be a valid CasADi name (a random temporary
+        # file name can hold '__', which CasADi refuses), and nothing half-written is ever at ``lib``
+        work = Path(tempfile.mkdtemp(prefix=".build-", dir=directory))
         try:
-            gen = ca.CodeGenerator(Path(tmp_c).name, {"with_header": False})
+            gen = ca.CodeGenerator("edsvs_model.c", {"with_header": False})
             for f in functions:
                 gen.add(f)
-            gen.generate(str(directory) + os.sep)
-            subprocess.run([cc, *cflags, tmp_c, "-o", tmp_so, "-lm"], check=True, capture_output=True, text=True)
+            gen.generate(str(work) + os.sep)
+            tmp_so = work / "edsvs_model.so"
+            subprocess.run([cc, *cflags, str(work / "edsvs_model.c"), "-o", str(tmp_so), "-lm"], check=True,
+                           capture_output=True, text=True)
             os.replace(tmp_so, lib)  # atomic: another process sees the whole library or none
         except subprocess.CalledProcessError as exc:  # a broken toolchain must not stop a simulation
             warnings.warn(f"compiling the model failed ({exc.stderr.strip()[:200]}); using CasADi's VM")
             return functions, None
         finally:
-            for leftover in (tmp_c, tmp_so):
-                if os.path.exists(leftover):
-                    os.remove(leftover)
+            shutil.rmtree(work, ignore_errors=True)
     return [ca.external(n, str(lib)) for n in names], lib
 
 

@@ -1,0 +1,60 @@
+"""The on-disk compile cache (build.py): one library per key, nothing half-written, a broken
+compiler falls back to CasADi's virtual machine."""
+
+from __future__ import annotations
+
+import shutil
+
+import casadi as ca
+import pytest
+
+from edsvs_opt import build as build_module
+from edsvs_opt.build import compiled
+
+
+def _make() -> list[ca.Function]:
+    x = ca.SX.sym("x", 2)
+    return [ca.Function("twice", [x], [2 * x])]
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("EDSVS_OPT_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+def test_compile_writes_one_library_and_nothing_else(cache):
+    (f,), lib = compiled("unit_test", ["twice"], _make)
+    assert lib is not None and lib.parent == cache
+    assert sorted(p.name for p in cache.iterdir()) == [lib.name]  # no C file, no build folder left
+    assert float(f([1.5, 2.0])[0]) == 3.0
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+def test_cache_hit_builds_nothing(cache):
+    _, lib = compiled("unit_test", ["twice"], _make)
+
+    def refuse() -> list[ca.Function]:
+        raise AssertionError("a cache hit must not build symbolically")
+
+    (f,), again = compiled("unit_test", ["twice"], refuse)
+    assert again == lib
+    assert float(f([1.0, 0.0])[0]) == 2.0
+
+
+def test_broken_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch):
+    monkeypatch.setenv("CC", "false")  # a compiler that always fails
+    monkeypatch.setattr(build_module.shutil, "which", lambda name: "/bin/false")
+    with pytest.warns(UserWarning, match="compiling the model failed"):
+        (f,), lib = compiled("unit_test_broken", ["twice"], _make)
+    assert lib is None
+    assert float(f([1.0, 1.0])[0]) == 2.0
+    assert list(cache.iterdir()) == []  # the failed build left nothing
+
+
+def test_no_compiler_falls_back_with_a_warning(cache, monkeypatch):
+    monkeypatch.setattr(build_module.shutil, "which", lambda name: None)
+    with pytest.warns(UserWarning, match="no C compiler found"):
+        (f,), lib = compiled("unit_test_none", ["twice"], _make)
+    assert lib is None and float(f([0.5, 0.0])[0]) == 1.0
