@@ -114,6 +114,23 @@ def test_stages_before_the_last_only_warm_start_it(truth):
     assert abs(rec.initial_speed_mps - truth.output("speed_mps")[0]) < 1e-3
 
 
+def test_initial_sideslip_bound_is_enforced(truth):
+    # the truth starts with no sideslip; a bound of [0.01, 0.02] rad must hold it at 0.01, active
+    pr = _problem(truth, intervals=40)
+    rec_settings = replace(pr.reconstruction, unknowns=("initial_speed", "steer", "initial_sideslip"),
+                           bounds={"initial_sideslip": (0.01, 0.02)})
+    rec = edsvs_opt.reconstruct(replace(pr, reconstruction=rec_settings))
+    assert rec.success, rec.messages
+    u0, v0 = rec.X[STATES.index("u_mps"), 0], rec.X[STATES.index("v_mps"), 0]
+    assert math.atan2(v0, u0) == pytest.approx(0.01, abs=1e-6)
+    free = edsvs_opt.reconstruct(replace(pr, reconstruction=replace(rec_settings, bounds={})))
+    fv0, fu0 = free.X[STATES.index("v_mps"), 0], free.X[STATES.index("u_mps"), 0]
+    assert abs(math.atan2(fv0, fu0)) < 0.005  # unbounded, the data put it near the truth's 0
+    # the active bound is held fixed in the covariance: the interval stays finite and positive
+    lo, hi = rec.initial_speed_ci95_mps
+    assert 0 < hi - lo < 1.0
+
+
 def test_failed_solve_returns_diagnostics_in_physics_words(truth):
     rec = edsvs_opt.reconstruct(_problem(truth, max_iterations=2))
     assert not rec.success

@@ -250,8 +250,11 @@ class Transcription:
         if self.sloped:
             g_path.append(ca.vec(Z_sub[4:, :]))
         g_path = ca.vertcat(*g_path)
+        # a bound on an unknown initial sideslip bounds atan2(v0, u0), a constraint, not a box
+        self.slip_bounds = rec.bounds.get("initial_sideslip") if "initial_sideslip" in rec.unknowns else None
+        g_slip = ca.atan2(v0, u0) if self.slip_bounds is not None else ca.MX(0, 1)
         self.n_gap, self.n_init, self.n_path = gaps.numel(), g_init.numel(), g_path.numel()
-        g = ca.vertcat(ca.vec(gaps), g_init, g_path)
+        g = ca.vertcat(ca.vec(gaps), g_init, g_path, g_slip)
 
         self.obs_syms = obs_parts
         params = ca.vertcat(scale, pfix, ca.vec(ufix), init, *obs_parts)
@@ -294,6 +297,9 @@ class Transcription:
         if self.sloped:
             lo.append(np.full(2 * self.N * self.M, -ROLL_PITCH_LIMIT_RAD))
             hi.append(np.full(2 * self.N * self.M, ROLL_PITCH_LIMIT_RAD))
+        if self.slip_bounds is not None:
+            lo.append(np.array([self.slip_bounds[0]]))
+            hi.append(np.array([self.slip_bounds[1]]))
         return np.concatenate(lo), np.concatenate(hi)
 
 

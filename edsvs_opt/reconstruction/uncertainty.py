@@ -32,14 +32,19 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
                ubw: np.ndarray) -> CovarianceInfo | None:
     """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``); None if
     the KKT matrix is singular."""
-    J, G, _ = tx.f_jac(ws, params)
-    J, G = ca.DM(J), ca.DM(G)
+    J, G, g = tx.f_jac(ws, params)
+    J, G, g = ca.DM(J), ca.DM(G), np.asarray(g).ravel()
     n_eq = tx.n_gap + tx.n_init
-    G = G[:n_eq, :]
-    def at(b: np.ndarray) -> np.ndarray:
-        return np.isfinite(b) & (np.abs(ws - b) <= 1e-6 * (1 + np.abs(np.where(np.isfinite(b), b, 0))))
 
-    active = np.flatnonzero(at(lbw) | at(ubw))
+    def at(v: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.isfinite(b) & (np.abs(v - b) <= 1e-6 * (1 + np.abs(np.where(np.isfinite(b), b, 0))))
+
+    # equalities, plus the inequality constraints and variable bounds that are active: held fixed
+    lbg, ubg = tx.constraint_bounds()
+    rows = list(range(n_eq)) + [n_eq + i for i in np.flatnonzero(at(g[n_eq:], lbg[n_eq:]) | at(g[n_eq:], ubg[n_eq:]))]
+    G = G[rows, :]
+    n_eq = len(rows)
+    active = np.flatnonzero(at(ws, lbw) | at(ws, ubw))
     if len(active):
         G = ca.vertcat(G, ca.DM.eye(len(ws))[active.tolist(), :])
         n_eq += len(active)
