@@ -273,6 +273,42 @@ def load_problem(path: str | Path) -> Problem:
         On any unknown or missing key, bad unit or out-of-range value, naming the key and value.
     """
     path = Path(path)
+    try:
+        return _load_problem(path)
+    except InputError as exc:
+        raise _in_given_units(exc, path) from None
+
+
+def _raw_value(data: dict, dotted: str) -> Any:
+    """The value at ``a.b.c`` in a TOML dict, or None."""
+    node: Any = data
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _in_given_units(exc: InputError, path: Path) -> InputError:
+    """The error with the value as the user wrote it: ``initial.speed = '500 mph' (223.52 m/s): ...``.
+
+    Range checks run on SI values; the problem file's text (with its unit) is what the user knows.
+    """
+    text, field = str(exc), exc.field
+    if not field or not text.startswith(f"{field} = "):
+        return exc
+    try:
+        raw = _raw_value(read_toml(path), field)
+    except InputError:
+        return exc
+    head, sep, tail = text.partition(": ")
+    if not isinstance(raw, str) or not sep or repr(raw) in head:
+        return exc
+    value = head[len(field) + 3:]
+    return InputError(f"{field} = {raw!r} ({value}): {tail}", field=field)
+
+
+def _load_problem(path: Path) -> Problem:
     top = Section(read_toml(path), "")
     meta = top.sub("problem", {})
     name = meta.text("name", path.stem)

@@ -228,6 +228,18 @@ def test_brake_defaults_to_lockup_on_every_wheel(tmp_path):
     assert p.driver.brake["rr"].values == pytest.approx((0.0, 0.8))
 
 
+def test_range_errors_show_the_value_as_written(tmp_path):
+    # checked in SI, reported in the file's own text first
+    e = error(tmp_path, with_(**{"initial.speed": "300 mph"}))
+    assert str(e) == "initial.speed = '300 mph' (134.112 m/s): expected at most 100 m/s (224 mph)"
+    assert e.field == "initial.speed"
+    e = error(tmp_path, with_(**{"vehicle.mass": "-3000 lb"}))
+    assert str(e).startswith("vehicle.mass = '-3000 lb' (") and e.field == "vehicle.mass"
+    # a plain number is already SI: nothing to add
+    e = error(tmp_path, with_(**{"initial.speed": 150}))
+    assert str(e) == "initial.speed = 150.0 m/s: expected at most 100 m/s (224 mph)"
+
+
 def test_plain_numbers_are_si(tmp_path):
     p = load(tmp_path, with_(**{"initial.speed": 20, "vehicle.mass": 1400, "simulation.end_time": 1.5}))
     assert p.initial.speed_mps == 20.0 and p.vehicle.mass_kg == 1400.0 and p.simulation.end_time_s == 1.5
