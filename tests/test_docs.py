@@ -1,0 +1,34 @@
+"""The documentation's complete example runs and ends as the text says (docs and code cannot drift)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+import edsvs_opt
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+FT = 0.3048
+
+
+def _example(text: str, heading: str) -> str:
+    start = text.index(heading)
+    block = text.index("```toml", start) + len("```toml")
+    return text[block:text.index("```", block)]
+
+
+def test_problem_files_complete_example_ends_as_documented(tmp_path):
+    text = (DOCS / "problem-files.md").read_text()
+    heading = "## 5. Complete annotated example"
+    claim = re.search(r'it ends "(vehicle at rest at t = ([0-9.]+) s)" after\s+([0-9.]+) ft',
+                      text[text.index(heading):])
+    assert claim, "the example's stated result was not found"
+    path = tmp_path / "example.toml"
+    path.write_text(_example(text, heading))
+    res = edsvs_opt.simulate(edsvs_opt.load_problem(path))
+    assert res.termination == "at_rest"
+    assert claim.group(1) in res.messages
+    assert res.termination_time_s == pytest.approx(float(claim.group(2)), abs=5e-4)
+    assert res.summary()["travel_distance_m"] / FT == pytest.approx(float(claim.group(3)), abs=0.05)
