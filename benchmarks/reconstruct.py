@@ -49,7 +49,7 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
-from edsvs_opt.build import cache_dir  # noqa: E402
+from edsvs_opt.cache import cache_dir  # noqa: E402
 
 solve_module = importlib.import_module("edsvs_opt.reconstruction.solve")
 

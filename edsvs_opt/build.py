@@ -22,6 +22,7 @@ from typing import Callable
 
 import casadi as ca
 
+from .cache import cache_dir
 from .integrator import distance_step_function, outputs_function, step_function
 from .model import ModelStructure
 
@@ -29,12 +30,6 @@ CHUNK_STEPS = 1000
 """Steps per call of the compiled simulation chunk (``step.mapaccum``)."""
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
-
-
-def cache_dir() -> Path:
-    """Where compiled libraries are kept: ``$EDSVS_OPT_CACHE`` or ``~/.cache/edsvs_opt``."""
-    env = os.environ.get("EDSVS_OPT_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "edsvs_opt"
 
 
 def _cse(f: ca.Function) -> ca.Function:

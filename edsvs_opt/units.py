@@ -13,6 +13,7 @@ import math
 from functools import lru_cache
 from typing import Any
 
+from .cache import cache_dir
 from .errors import InputError
 
 KINDS: dict[str, str] = {
@@ -60,10 +61,17 @@ def kind_name(kind: str) -> str:
 
 @lru_cache(maxsize=1)
 def registry() -> Any:
-    """The shared pint registry (built on first use: pint is imported lazily)."""
+    """The shared pint registry (built on first use: pint is imported lazily).
+
+    pint keeps its parsed unit definitions in ``<cache>/pint`` (0.03 s to load instead of 0.2 s to
+    parse); if that cache cannot be used, the registry is built without it.
+    """
     import pint
 
-    return pint.UnitRegistry()
+    try:
+        return pint.UnitRegistry(cache_folder=cache_dir() / "pint")
+    except Exception:  # noqa: BLE001 - any trouble with the cache (unwritable, corrupt): parse afresh
+        return pint.UnitRegistry()
 
 
 def to_si(value: Any, kind: str, field: str) -> float:

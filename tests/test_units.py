@@ -165,3 +165,28 @@ def test_weight_fallback_only_where_a_weight_makes_sense(value, kind):
     # standard gravity converts mass <-> weight only for force-like kinds and for mass itself
     with pytest.raises(InputError, match=re.escape(repr(value))):
         to_si(value, kind, "f")
+
+
+def test_unit_registry_keeps_parsed_definitions_in_the_cache(tmp_path, monkeypatch):
+    from edsvs_opt.units import registry
+
+    monkeypatch.setenv("EDSVS_OPT_CACHE", str(tmp_path))
+    registry.cache_clear()
+    try:
+        assert registry()("45 mph").to("m/s").magnitude == pytest.approx(20.1168)
+        assert any((tmp_path / "pint").iterdir())
+    finally:
+        registry.cache_clear()
+
+
+def test_unit_registry_works_when_the_cache_is_unusable(tmp_path, monkeypatch):
+    from edsvs_opt.units import registry
+
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the cache folder should be")
+    monkeypatch.setenv("EDSVS_OPT_CACHE", str(blocker))
+    registry.cache_clear()
+    try:
+        assert registry()("3500 lb").to("kg").magnitude == pytest.approx(1587.573, rel=1e-6)
+    finally:
+        registry.cache_clear()
