@@ -218,7 +218,7 @@ class ReconstructionSettings:
     rate_scales: dict = field(default_factory=dict)
     bounds: dict = field(default_factory=dict)
     max_iterations: int = 200
-    stage_max_iterations: int = 60
+    stage_max_iterations: int = 200
     load_iterations: int = 2
     tolerance: float = 1e-7
 

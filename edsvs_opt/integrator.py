@@ -39,10 +39,15 @@ def heun(
     dt: Any,
 ) -> tuple[Any, Any]:
     """One Heun step. ``inputs_at(state, stage)`` gives the inputs at a stage (0: start, 1: end);
-    ``f(x, u, y_predictor)`` gets the predictor stage's outputs at the corrector (None before)."""
+    ``f(x, u, y_predictor)`` gets the predictor stage's outputs at the corrector (None before).
+
+    Returns the next state and the outputs at the step's start, whose ``load_residual_g`` is the
+    larger of the two stages' load-loop residuals (the step's loads are consistent to that)."""
     k1, y = f(x, inputs_at(x, 0), None)
     xp = x + dt * k1
-    k2, _ = f(xp, inputs_at(xp, 1), y)
+    k2, y2 = f(xp, inputs_at(xp, 1), y)
+    r = OUTPUTS.index("load_residual_g")
+    y = ca.vertcat(y[:r], ca.fmax(y[r], y2[r]), y[r + 1:])
     return x + 0.5 * dt * (k1 + k2), y
 
 

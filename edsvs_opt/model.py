@@ -20,7 +20,7 @@ from .surface import Surface
 from .vehicle import Vehicle
 
 DEFAULT_LOAD_ITERATIONS = 4
-DEFAULT_CORRECTOR_ITERATIONS = 2
+DEFAULT_CORRECTOR_ITERATIONS = 3
 REST_BLEND_SPEED_PER_STEP = 30.0
 """The smooth twin's rest blend speed per second of integrator step, m/s per s (0.3 m/s at 10 ms)."""
 

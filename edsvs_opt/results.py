@@ -75,6 +75,18 @@ TRAJECTORY_COLUMNS = (
 )
 
 
+def step_extremes(Y: np.ndarray) -> dict:
+    """Extremes of an output history ``Y`` (rows = samples, :data:`OUTPUTS` columns): the summary's
+    peaks, taken at every integration step by :func:`edsvs_opt.simulate`."""
+    Yv = OUTPUTS.view(Y.T)
+    return {
+        "max_load_residual_g": float(np.max(Yv.load_residual_g)),
+        "max_lateral_accel_g": float(np.max(np.abs(Yv.ay_mps2)) / G_MPS2),
+        "max_deceleration_g": float(max(0.0, -np.min(Yv.ax_mps2)) / G_MPS2),
+        "min_wheel_load_N": {w: float(np.min(Yv.wheel("fz", w, "_N"))) for w in WHEELS},
+    }
+
+
 @dataclass
 class SimulationResult:
     """A forward run's history at the output interval (SI) and how it ended.
@@ -90,6 +102,10 @@ class SimulationResult:
     termination_time_s : float
     messages : list of str
     tire_marks : dict wheel -> list of (m, 3) arrays with columns t (s), x (m), y (m)
+    extremes : dict
+        Over every integration step, not only the output rows: ``max_load_residual_g``,
+        ``max_lateral_accel_g``, ``max_deceleration_g`` and ``min_wheel_load_N`` (per wheel).
+        Empty for a result built elsewhere, whose summary then reads the output rows.
     """
 
     problem: Any
@@ -102,6 +118,7 @@ class SimulationResult:
     messages: list[str]
     tire_marks: dict[str, list[np.ndarray]] = field(default_factory=dict)
     compiled: bool = True
+    extremes: dict = field(default_factory=dict)
 
     def state(self, name: str) -> np.ndarray:
         return self.states[:, STATES.index(name)]
@@ -156,11 +173,10 @@ class SimulationResult:
 
     def summary(self) -> dict[str, Any]:
         """The run in numbers, SI (the content of ``summary.json``)."""
-        ay = np.abs(self.output("ay_mps2"))
-        ax = self.output("ax_mps2")
         marks = {w: [{"start_time_s": float(m[0, 0]), "end_time_s": float(m[-1, 0]),
                       "length_m": float(np.sum(np.hypot(*np.diff(m[:, 1:], axis=0).T)))} for m in self.tire_marks[w]]
                  for w in WHEELS}
+        ex = self.extremes or step_extremes(self.outputs)
         return {
             "problem": self.problem.name,
             "vehicle": self.problem.vehicle.name,
@@ -170,11 +186,11 @@ class SimulationResult:
             "messages": list(self.messages),
             "initial_speed_mps": float(self.output("speed_mps")[0]),
             "final_state": self.final_state,
-            "max_lateral_accel_g": float(ay.max() / G_MPS2),
-            "max_deceleration_g": float(max(0.0, -ax.min()) / G_MPS2),
+            "max_lateral_accel_g": ex["max_lateral_accel_g"],
+            "max_deceleration_g": ex["max_deceleration_g"],
             "travel_distance_m": float(self.state("s_m")[-1]),
-            "max_load_residual_g": float(self.output("load_residual_g").max()),
-            "min_wheel_load_N": {w: float(self.output(f"fz_{w}_N").min()) for w in WHEELS},
+            "max_load_residual_g": ex["max_load_residual_g"],
+            "min_wheel_load_N": ex["min_wheel_load_N"],
             "tire_marks": marks,
             "timestep_s": self.problem.simulation.timestep_s,
             "output_interval_s": self.problem.simulation.output_interval_s,

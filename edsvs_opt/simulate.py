@@ -19,7 +19,7 @@ from .errors import InputError
 from .layout import INPUTS, OUTPUTS, STATES, WHEEL_NAMES, WHEELS
 from .model import ModelStructure, pack_params, rest_blend_speed
 from .problem import Problem
-from .results import SimulationResult, tire_marks
+from .results import SimulationResult, step_extremes, tire_marks
 
 ROLL_PITCH_LIMIT_RAD = math.radians(15.0)
 """The seed's roll/pitch limit ("normally 15 degrees")."""
@@ -228,4 +228,4 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     keep = np.unique(np.r_[np.arange(0, len(X), sim.output_every), len(X) - 1])
     return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y[keep], inputs=U_all[keep],
                             termination=termination, termination_time_s=float(t[-1]), messages=messages,
-                            tire_marks=marks, compiled=built.compiled)
+                            tire_marks=marks, compiled=built.compiled, extremes=step_extremes(Y))

@@ -229,7 +229,7 @@ def test_defaults(tmp_path):
     assert (r.intervals, r.substeps, r.controls, r.brake_groups) == (80, 5, "linear", "axle")
     assert r.smoothing == (0.05, 0.01)
     assert (r.max_iterations, r.load_iterations, r.tolerance) == (200, 2, 1e-7)
-    assert r.stage_max_iterations == 60
+    assert r.stage_max_iterations == 200
     assert r.rate_scales == {} and r.bounds == {}
     tr = p.evidence.track
     assert tr.point_m == (0.0, 0.0)

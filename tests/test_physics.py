@@ -158,10 +158,33 @@ def test_vehicle_sliding_backward_decelerates():
     assert res.state("x_m")[-1] == pytest.approx(-15.0**2 / (2 * MU_S * G_MPS2), rel=1e-3)
 
 
+def test_load_residual_reports_the_corrector_stage():
+    # At the braking-in-turn lock-up instant the forces jump; one corrector iteration from the
+    # predictor's loads is then far from consistent, while the predictor (four iterations) is. The
+    # reported residual is the larger of the two stages, so it shows it.
+    pr = edsvs_opt.load_problem(PROBLEMS[0].parent / "braking_in_turn.toml")
+    one = edsvs_opt.simulate(pr, structure=ModelStructure.fitted(pr.vehicle, pr.surface, corrector_iterations=1))
+    default = edsvs_opt.simulate(pr)
+    assert one.extremes["max_load_residual_g"] > 1e-3
+    assert default.extremes["max_load_residual_g"] < 1e-9
+
+
+def test_summary_peaks_are_taken_at_every_step():
+    pr = edsvs_opt.load_problem(PROBLEMS[0].parent / "lane_change.toml")
+    coarse = replace(pr, simulation=replace(pr.simulation, output_interval_s=0.25))
+    fine = edsvs_opt.simulate(pr).summary()
+    s = edsvs_opt.simulate(coarse).summary()
+    assert s["max_lateral_accel_g"] == pytest.approx(fine["max_lateral_accel_g"], rel=1e-12)
+    thinned = np.abs(edsvs_opt.simulate(coarse).output("ay_mps2")).max() / G_MPS2
+    assert s["max_lateral_accel_g"] > thinned  # the output rows alone miss the peak
+
+
 @pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
 def test_loads_are_consistent_with_forces_on_every_example(path):
     res = edsvs_opt.simulate(edsvs_opt.load_problem(path))
-    assert res.output("load_residual_g").max() < 1e-6
+    # at every step and at both of Heun's stages (the extremes are over every step)
+    assert res.extremes["max_load_residual_g"] < 1e-6
+    assert res.extremes["max_load_residual_g"] >= res.output("load_residual_g").max()
     fz_total = res.output("fz_total_N")
     gn = res.problem.surface.gravity_components_mps2()[2]
     np.testing.assert_allclose(fz_total, res.problem.vehicle.mass_kg * gn, rtol=1e-12)
