@@ -79,7 +79,8 @@ def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
     """This thread's full-resolution state and output arrays, reused from run to run.
 
     A fresh multi-megabyte array costs a page fault per 4 kB page at its first touch, about as long
-    as the compiled chunks take to fill it; the result keeps copies of the rows it needs only.
+    as the compiled chunks take to fill it; the result keeps copies of the rows it needs only. The
+    arrays of the thread's longest run so far stay allocated (about 0.5 kB per step).
     """
     X, Y = getattr(_WORK, "X", None), getattr(_WORK, "Y", None)
     if X is None or X.shape[0] < rows or X.shape[1] != nx or Y.shape[1] != ny:
