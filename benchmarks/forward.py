@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 import edsvs_opt  # noqa: E402
 from edsvs_opt.build import CFLAGS, CHUNK_STEPS, build  # noqa: E402
 from edsvs_opt.simulate import model_structure, problem_params, simulate  # noqa: E402
+from report import finish  # noqa: E402  (benchmarks/report.py, beside this script)
 
 PROBLEM = ROOT / "problems" / "lane_change.toml"
 END_TIME_S = 10.0
@@ -325,11 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         "steps": str(n),
         "quick": str(int(args.quick)),
     }
-    if failures:
-        for f in failures:
-            print(f"FAILED: {f}", file=sys.stderr)
-    print(" ".join(f"{k}={v}" for k, v in kv.items()), flush=True)
-    return 1 if failures else 0
+    return finish(kv, failures)
 
 
 if __name__ == "__main__":

@@ -50,6 +50,7 @@ import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
 from edsvs_opt.cache import cache_dir  # noqa: E402
+from report import finish  # noqa: E402  (benchmarks/report.py, beside this script)
 
 solve_module = importlib.import_module("edsvs_opt.reconstruction.solve")
 
@@ -299,10 +300,7 @@ def _run(args, counts: tuple[int, ...]) -> int:
         "substeps": str(rec.substeps),
         "quick": str(int(args.quick)),
     }
-    for f in failures:
-        print(f"FAILED: {f}", file=sys.stderr)
-    print(" ".join(f"{k}={v}" for k, v in kv.items()), flush=True)
-    return 1 if failures else 0
+    return finish(kv, failures)
 
 
 if __name__ == "__main__":

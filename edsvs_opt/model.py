@@ -77,7 +77,7 @@ class ModelStructure:
         some tire has antilock, the holding force only on a sloped road; ``kwargs`` set the rest."""
         return cls(rolloff_rows=len(vehicle.rolloff.slip),
                    antilock=any(vehicle.tires[w].antilock > 0 for w in WHEELS),
-                   sloped=surface.grade != 0 or surface.cross_slope != 0, **kwargs)  # type: ignore[arg-type]
+                   sloped=surface.sloped, **kwargs)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rolloff_rows, int) and self.rolloff_rows >= 2):
@@ -166,7 +166,7 @@ def pack_params(
                 raise InputError(f"tire {w} has antilock (eta_a = {vehicle.tires[w].antilock:g}) but the model "
                                  "structure has no antilock branch: use ModelStructure.fitted(vehicle, surface)")
     g1, g2, gn = surface.gravity_components_mps2()
-    if not structure.sloped and (g1 != 0 or g2 != 0):
+    if not structure.sloped and surface.sloped:
         raise InputError(f"the surface is sloped (grade {surface.grade:g}, cross-slope {surface.cross_slope:g}) but "
                          "the model structure is for a level road: use ModelStructure.fitted(vehicle, surface)")
     values |= {"g1_mps2": g1, "g2_mps2": g2, "gn_mps2": gn, "friction_factor": surface.friction_factor,

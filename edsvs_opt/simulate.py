@@ -66,11 +66,6 @@ class ChunkCaller:
             dst[...] = np.reshape(src, dst.shape)
         self.trigger()
 
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        outs = [np.empty(shape) for shape in self.shapes]
-        self.into(outs, *args)
-        return outs
-
 
 _WORK = threading.local()
 
@@ -194,7 +189,8 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     # k, row k of Y the outputs there; each chunk writes its rows in place
     X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(y0))
     X_all[0] = x0
-    U_time = None if distance else drv.values_at(np.arange(n + C + 1) * dt)
+    # inputs at every step: a time table's known beforehand, a distance table's read per chunk
+    U_run = np.empty((n + C + 1, len(INPUTS))) if distance else drv.values_at(np.arange(n + C + 1) * dt)
     k = 0
     termination, messages = "end_time", []
     while k < n:
@@ -202,11 +198,12 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
         if distance:
             call.into(outs, X_all[k], table, p, dt)
         else:
-            call.into(outs, X_all[k], U_time[k:k + C], U_time[k + 1:k + C + 1], p, dt)
+            call.into(outs, X_all[k], U_run[k:k + C], U_run[k + 1:k + C + 1], p, dt)
         m = min(C, n - k)
         before = X_all[k:k + m + 1]  # states before step j (row j) and after the last step
-        Uc = drv.values_at(STATES.view(before[:-1].T).s_m) if distance else U_time[k:k + m]
-        j, term, msg = _first_event(problem, before, Y_all[k:k + m], Uc, k * dt)
+        if distance:
+            U_run[k:k + m] = drv.values_at(STATES.view(before[:-1].T).s_m)
+        j, term, msg = _first_event(problem, before, Y_all[k:k + m], U_run[k:k + m], k * dt)
         if j >= 0:
             termination, k = term, k + j
             messages.append(msg)
@@ -216,10 +213,7 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
         messages.append(f"end time reached at t = {n * dt:.3f} s")
 
     X = X_all[:k + 1]
-    if k == 0:
-        U_steps = np.zeros((0, len(INPUTS)))
-    else:
-        U_steps = drv.values_at(STATES.view(X[:-1].T).s_m) if distance else U_time[:k]
+    U_steps = U_run[:k]
     u_last = U_steps[-1] if len(U_steps) else u_start
     Y_all[k] = np.asarray(built.outputs(X[-1], u_last, p)[1]).ravel()
     Y = Y_all[:k + 1]

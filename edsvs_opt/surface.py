@@ -58,6 +58,11 @@ class Surface:
             raise InputError(f"surface.friction_factor = {f!r}: expected a factor in (0, 2]",
                              field="surface.friction_factor")
 
+    @property
+    def sloped(self) -> bool:
+        """A grade or a cross-slope: gravity has in-plane components."""
+        return self.grade != 0 or self.cross_slope != 0
+
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """In-plane unit vectors e1, e2 and the downward normal n, in earth axes (X, Y, Z down)."""
         n = np.array([self.grade, self.cross_slope, 1.0])

@@ -129,9 +129,10 @@ def interval_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
                 blocks.append(sens[:, cols[name][0]:cols[name][1]])
             else:
                 blocks.append(ca.MX(sens.size1(), arg.numel()))
-    ref = phi.jacobian()
-    nominal = [ca.MX.sym(ref.name_in(phi.n_in() + o), phi.sparsity_out(o)) for o in range(phi.n_out())]
-    jac = ca.Function("jac_phi", ins + nominal, blocks, ref.name_in(), ref.name_out())
+    # CasADi's Jacobian signature: the inputs, then the nominal outputs; a block per output and input
+    nominal = [ca.MX.sym(f"out_{o}", phi.sparsity_out(k)) for k, o in enumerate(out_names)]
+    jac = ca.Function("jac_phi", ins + nominal, blocks, in_names + [f"out_{o}" for o in out_names],
+                      [f"jac_{o}_{i}" for o in out_names for i in in_names])
     return phi, jac
 
 

@@ -89,7 +89,7 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
     w0 = np.clip(w0, lbw, ubw)
     # parameters
     pfix = pack_params(tx.structure, pr.vehicle, pr.surface, pr.driver.modes("brake"), pr.driver.modes("throttle"),
-                       smoothing=eps, rest_blend_mps=rest_blend_speed(rec.interval_s / rec.substeps))
+                       smoothing=eps, rest_blend_mps=rest_blend_speed(rec.timestep_s))
     driven = {f for p in tx.profiles for f in p.inputs}
     ufix = fixed_inputs(pr, tx.substep_times, driven).T  # INPUTS x (N M + 1)
     ini = pr.initial

@@ -246,7 +246,7 @@ class Transcription:
 
         weight = pr.vehicle.mass_kg * 9.80665
         g_path = [ca.vec(Z_sub[:4, :]) / weight]
-        self.sloped = pr.surface.grade != 0 or pr.surface.cross_slope != 0
+        self.sloped = pr.surface.sloped
         if self.sloped:
             g_path.append(ca.vec(Z_sub[4:, :]))
         g_path = ca.vertcat(*g_path)
@@ -349,7 +349,7 @@ def evidence_channels(problem: Problem) -> list[EvidenceChannel]:
             out.append(EvidenceChannel("rest_heading", "rest", T, np.array([rs.heading_rad]),
                                        np.array([rs.sigma_heading_rad]), "rad", state="psi_rad"))
         rec = problem.reconstruction
-        sigma_v = max(REST_SPEED_SIGMA_MPS, rest_blend_speed(rec.interval_s / rec.substeps))
+        sigma_v = max(REST_SPEED_SIGMA_MPS, rest_blend_speed(rec.timestep_s))
         out.append(EvidenceChannel("rest_speed", "rest", T, np.zeros(1), np.array([sigma_v]), "m/s"))
     return out
 
@@ -363,7 +363,7 @@ def layout_key(problem: Problem) -> str:
     """Everything about a reconstruction problem that fixes its NLP's shape (not its data values)."""
     ev, rec = problem.evidence, problem.reconstruction
     parts = [repr(rec), repr(problem.driver.modes("brake")), repr(problem.driver.modes("throttle")),
-             str(len(problem.vehicle.rolloff.slip)), repr(problem.surface.grade != 0 or problem.surface.cross_slope != 0),
+             str(len(problem.vehicle.rolloff.slip)), repr(problem.surface.sloped),
              repr(problem.vehicle.max_steer_rad), repr(problem.vehicle.mass_kg)]
     if ev.track is not None:
         parts += [ev.track.time_s.tobytes().hex(), repr(ev.track.point_m)]
