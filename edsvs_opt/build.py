@@ -29,11 +29,17 @@ from .model import ModelStructure
 CHUNK_STEPS = 1000
 """Steps per call of the compiled simulation chunk (``step.mapaccum``)."""
 
+OUTPUT_BLOCK = 250
+"""Points per call of the compiled block of full outputs (``outputs.map``, the run's output rows)."""
+
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
 
 def _cse(f: ca.Function) -> ca.Function:
-    """The same Function with common subexpressions eliminated (fewer instructions per call)."""
+    """The same Function with common subexpressions eliminated (fewer instructions per call); an MX
+    Function is returned as it is (its SX parts are eliminated when built)."""
+    if not f.is_a("SXFunction"):
+        return f
     ins = f.sx_in()
     return ca.Function(f.name(), ins, ca.cse(f.call(ins)), f.name_in(), f.name_out())
 
@@ -54,6 +60,19 @@ def chunk_function(step: ca.Function, n: int, name: str, per_step: tuple[str, ..
     return ca.Function(name, args, acc(*calls), step.name_in(), step.name_out())
 
 
+def _inline_min_max(source: Path) -> None:
+    """Use CasADi's own comparison form of ``casadi_fmax``/``casadi_fmin`` in a generated file.
+
+    CasADi's C99 helpers call libm's ``fmax``/``fmin``, which gcc does not inline (they must return
+    the other operand for a NaN); a call per max is about a tenth of a step's time. The comparison
+    form (``x > y ? x : y``, CasADi's pre-C99 branch) is the same for every pair of numbers; for a
+    NaN ``y`` it returns the NaN, which a run reports as a numerical failure anyway.
+    """
+    text = source.read_text()
+    text = text.replace("return fmax(x, y);", "return x>y ? x : y;").replace("return fmin(x, y);", "return x<y ? x : y;")
+    source.write_text(text)
+
+
 @dataclass(frozen=True)
 class Built:
     """The Functions of one model structure (compiled where a compiler is available)."""
@@ -62,6 +81,7 @@ class Built:
     step: ca.Function  # (x, u0, u1, p, dt) -> (x_next, y), SX, never compiled: for symbolic use
     sim_chunk: ca.Function  # (x0, U0[n], U1[n], p, dt) -> (X[n], Y[n])
     outputs: ca.Function  # (x, u, p) -> (xdot, y)
+    outputs_block: ca.Function  # (X[B], U[B], p) -> (Xdot[B], Y[B]): outputs at OUTPUT_BLOCK points
     compiled: bool
     library: Path | None
 
@@ -110,6 +130,7 @@ def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], 
             for f in functions:
                 gen.add(f)
             gen.generate(str(work) + os.sep)
+            _inline_min_max(work / "edsvs_model.c")
             tmp_so = work / "edsvs_model.so"
             subprocess.run([cc, *cflags, str(work / "edsvs_model.c"), "-o", str(tmp_so), "-lm"], check=True,
                            capture_output=True, text=True)
@@ -144,11 +165,13 @@ def build(structure: ModelStructure, compile: bool = True, distance_rows: int = 
             sim = chunk_function(_cse(distance_step_function(structure, distance_rows)), CHUNK_STEPS, "sim_chunk_s", ())
         else:
             sim = chunk_function(step, CHUNK_STEPS, "sim_chunk", ("u0", "u1"))
-        return [sim, outputs]
+        block = outputs.map("outputs_block", "serial", OUTPUT_BLOCK, [2], [])
+        return [sim, outputs, block]
 
     if not compile:
-        sim, outputs = make()
-        return Built(structure, step, sim, outputs, False, None)
+        sim, outputs, block = make()
+        return Built(structure, step, sim, outputs, block, False, None)
     tag = f"{structure.key}_d{distance_rows}".replace("-", "_")
-    (sim_c, out_c), lib = compiled(tag, ["sim_chunk_s" if distance_rows else "sim_chunk", "outputs"], make)
-    return Built(structure, step, sim_c, out_c, lib is not None, lib)
+    (sim_c, out_c, block_c), lib = compiled(tag, ["sim_chunk_s" if distance_rows else "sim_chunk", "outputs",
+                                                  "outputs_block"], make)
+    return Built(structure, step, sim_c, out_c, block_c, lib is not None, lib)

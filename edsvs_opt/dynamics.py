@@ -9,21 +9,41 @@ forces summed in vehicle axes and gravity's in-plane components ``g_x, g_y`` (se
 
 and in the road plane ``x' = u cos(psi) - v sin(psi)``, ``y' = u sin(psi) + v cos(psi)``,
 ``psi' = r``, ``s' = sqrt(u^2 + v^2)``.
+
+One evaluation runs in three parts: the load-independent :func:`kinematics` (slip angles, steer,
+gravity), the load -> force loop (``loads.py``) over :func:`wheel_forces`, and :func:`motion` (the
+equations above and the outputs). :func:`rhs` chains them as one expression with a fixed number of
+load iterations; :func:`rhs_functions` makes each part a Function, so that the exact model's step can
+end each load loop as soon as it has converged (``integrator.py``).
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
 
-from .layout import INPUTS, OUTPUTS, STATES, WHEELS, View
-from .loads import Geometry, consistent_loads, newton_loads
+from .layout import INPUTS, OUTPUTS, STATES, WHEELS, Layout, View
+from .loads import Geometry, consistent_loads, converged_loads, newton_loads, newton_update, wheel_loads
 from .model import ModelStructure
 from .ops import EXACT, Exact, Smooth
 from .steering import front_wheel_angles
 from .surface import G_MPS2, gravity_vehicle_axes, roll_pitch
-from .tire import TireParams, tire_forces
+from .tire import TireForces, TireParams, acute_slip_angle, tire_forces
+
+_WHEEL_KIN = ("cos_delta", "sin_delta", "cos_alpha", "sin_alpha", "alpha_acute_rad",
+              "gx_tire", "gy_tire", "gz_tire")
+KINEMATICS = Layout("kinematics", ("gx_mps2", "gy_mps2", "gz_mps2", "delta_lf_rad", "delta_rf_rad")
+                    + tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_KIN))
+"""The load-independent quantities of one evaluation (gravity in vehicle axes, per wheel the steer
+and slip-angle cosines and sines, the slip angles, gravity in tire axes)."""
+
+_WHEEL_FORCES = ("fz_N", "fx_N", "fy_N", "skid_lat", "skid_long", "fx_vehicle_N", "fy_vehicle_N")
+LOAD_SOLUTION = Layout("load solution", tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_FORCES)
+                       + ("load_residual_N",))
+"""What the load loop hands on: per wheel the load, the tire-axis forces, the skid flags and the
+vehicle-axis forces, and the loop's residual ``|G(F) - F|`` (N)."""
 
 
 def model_ops(structure: ModelStructure, p: View) -> Exact:
@@ -45,74 +65,90 @@ def tire_params(p: View, wheel: str) -> TireParams:
     )
 
 
-def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any] | None = None,
-        iterations: int | None = None) -> tuple[Any, Any]:
-    """State derivative and output vector at ``(x, u, p)``.
+def wheel_positions(P: View) -> dict[str, tuple[Any, Any]]:
+    """Wheel centres (x forward, y right) relative to the CG, m."""
+    a, b = P.a_m, P.b_m
+    return {"lf": (a, -P.track_f_m / 2), "rf": (a, P.track_f_m / 2),
+            "lr": (-b, -P.track_r_m / 2), "rr": (-b, P.track_r_m / 2)}
 
-    Parameters
-    ----------
-    structure : ModelStructure
-        Exact or smooth, rolloff rows, load iterations.
-    x, u, p : SX/MX column vectors
-        In the layouts :data:`STATES`, :data:`INPUTS` and ``structure.params()``.
-    guess : (fx, fy), optional
-        Start of the load iteration (tire-force sums, N); default: gravity balanced, plus the
-        lateral force ``m u r`` of a quasi-steady turn.
-    iterations : int, optional
-        Load iterations; default ``structure.load_iterations``.
 
-    Returns
-    -------
-    xdot, y : column vectors in :data:`STATES` and :data:`OUTPUTS` layout (SI).
-    """
-    X, U, P = STATES.view(x), INPUTS.view(u), structure.params().view(p)
+def kinematics(structure: ModelStructure, X: View, U: View, P: View) -> Any:
+    """The load-independent part of an evaluation, a column in :data:`KINEMATICS` layout."""
     ops = model_ops(structure, P)
-    m, izz, a, b, h = P.mass_kg, P.izz_kgm2, P.a_m, P.b_m, P.h_m
-    gx, gy, gz = gravity_vehicle_axes(P.g1_mps2, P.g2_mps2, P.gn_mps2, X.psi_rad)
-
-    d_lf, d_rf = front_wheel_angles(U.steer_rad, a + b, P.track_f_m, P.ackermann)
+    if structure.sloped:
+        gx, gy, gz = gravity_vehicle_axes(P.g1_mps2, P.g2_mps2, P.gn_mps2, X.psi_rad)
+    else:  # a level structure's road has g1 = g2 = 0 (pack_params refuses anything else)
+        gx, gy, gz = 0.0, 0.0, P.gn_mps2
+    d_lf, d_rf = front_wheel_angles(U.steer_rad, P.a_m + P.b_m, P.track_f_m, P.ackermann)
     delta = {"lf": d_lf, "rf": d_rf, "lr": 0.0, "rr": 0.0}
-    pos = {"lf": (a, -P.track_f_m / 2), "rf": (a, P.track_f_m / 2),
-           "lr": (-b, -P.track_r_m / 2), "rr": (-b, P.track_r_m / 2)}
-
-    # Slip angles do not depend on the loads: compute them once, outside the load loop.
-    kin = {}
-    for w in WHEELS:
-        xw, yw = pos[w]
+    out: dict[str, Any] = {"gx_mps2": gx, "gy_mps2": gy, "gz_mps2": gz, "delta_lf_rad": d_lf, "delta_rf_rad": d_rf}
+    for w, (xw, yw) in wheel_positions(P).items():
         vx, vy = X.u_mps - X.r_radps * yw, X.v_mps + X.r_radps * xw
         c, s = ca.cos(delta[w]), ca.sin(delta[w])
         vxt, vyt = vx * c + vy * s, -vx * s + vy * c
         cos_a, sin_a = ops.direction(vxt, vyt)
-        g_tire = (gx * c + gy * s, -gx * s + gy * c, gz)
-        kin[w] = (c, s, cos_a, sin_a, ca.atan2(vyt, vxt), g_tire)
+        values = (c, s, cos_a, sin_a, acute_slip_angle(ops, cos_a, sin_a),
+                  gx * c + gy * s, -gx * s + gy * c, gz)
+        out |= {f"{k}_{w}": v for k, v in zip(_WHEEL_KIN, values)}
+    return KINEMATICS.pack(out)
+
+
+def wheel_forces(structure: ModelStructure, U: View, P: View, K: View, w: str, fz: Any
+                 ) -> tuple[TireForces, Any, Any]:
+    """Wheel ``w``'s tire forces at load ``fz`` (N), and the force in vehicle axes (N)."""
+    ops = model_ops(structure, P)
     rows = structure.rolloff_rows
     r_s = [P[f"rolloff_s_{k}"] for k in range(rows)]
     r_r = [P[f"rolloff_r_{k}"] for k in range(rows)]
-    tps = {w: tire_params(P, w) for w in WHEELS}
+    c, s = K[f"cos_delta_{w}"], K[f"sin_delta_{w}"]
+    g_tire = (K[f"gx_tire_{w}"], K[f"gy_tire_{w}"], K[f"gz_tire_{w}"]) if structure.sloped else None
+    tf = tire_forces(ops, tire_params(P, w), fz, K[f"cos_alpha_{w}"], K[f"sin_alpha_{w}"], U[f"brake_{w}"],
+                     U[f"throttle_{w}"], r_s, r_r, g_tire, structure.antilock, K[f"alpha_acute_rad_{w}"])
+    return tf, tf.fx * c - tf.fy * s, tf.fx * s + tf.fy * c
 
-    def wheel(w: str, fz: Any) -> tuple[Any, Any, Any]:
-        c, s, cos_a, sin_a, _, g_tire = kin[w]
-        tf = tire_forces(ops, tps[w], fz, cos_a, sin_a, U[f"brake_{w}"], U[f"throttle_{w}"], r_s, r_r,
-                         g_tire if structure.sloped else None, structure.antilock)
-        return tf, tf.fx * c - tf.fy * s, tf.fx * s + tf.fy * c
 
-    def forces_at(loads: tuple[Any, ...]) -> tuple[Any, Any, Any]:
-        out = {w: wheel(w, fz) for w, fz in zip(WHEELS, loads)}
-        return sum(o[1] for o in out.values()), sum(o[2] for o in out.values()), out
+def geometry(P: View, K: View) -> Geometry:
+    return Geometry(P.mass_kg, K.gz_mps2, P.a_m, P.b_m, P.h_m, P.track_f_m, P.track_r_m, P.roll_couple_f)
 
-    geo = Geometry(m, gz, a, b, h, P.track_f_m, P.track_r_m, P.roll_couple_f)
-    # cold start: gravity balanced, plus the lateral force of a quasi-steady turn (v' = 0 in the
-    # equations below: sum F_y = m (u r - g_y)); it saves Newton about an iteration in a turn
-    fx0, fy0 = guess if guess is not None else (-m * gx, m * (X.u_mps * X.r_radps - gy))
-    k = iterations or structure.load_iterations
-    if structure.load_solver == "newton":
-        loads, per_tire, residual = newton_loads(geo, forces_at, fx0, fy0, k, lambda i, fz: wheel(WHEELS[i], fz)[1:])
-    else:
-        loads, per_tire, residual = consistent_loads(geo, forces_at, fx0, fy0, k)
 
-    fx_sum = sum(per_tire[w][1] for w in WHEELS)
-    fy_sum = sum(per_tire[w][2] for w in WHEELS)
-    mz = sum(pos[w][0] * per_tire[w][2] - pos[w][1] * per_tire[w][1] for w in WHEELS)
+def cold_guess(X: View, P: View, K: View) -> tuple[Any, Any]:
+    """Start of the load loop (tire-force sums, N): gravity balanced, plus the lateral force of a
+    quasi-steady turn (``v' = 0`` in the equations of motion: ``sum F_y = m (u r - g_y)``)."""
+    m = P.mass_kg
+    return -m * K.gx_mps2, m * (X.u_mps * X.r_radps - K.gy_mps2)
+
+
+def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], residual: Any) -> Any:
+    out: dict[str, Any] = {"load_residual_N": residual}
+    for w, fz in zip(WHEELS, loads):
+        tf, fxv, fyv = per_tire[w]
+        out |= {f"fz_N_{w}": fz, f"fx_N_{w}": tf.fx, f"fy_N_{w}": tf.fy, f"skid_lat_{w}": tf.skid_lat,
+                f"skid_long_{w}": tf.skid_long, f"fx_vehicle_N_{w}": fxv, f"fy_vehicle_N_{w}": fyv}
+    return LOAD_SOLUTION.pack(out)
+
+
+def load_newton_iteration(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any
+                          ) -> tuple[Any, Any, Any]:
+    """The loop's state at the force sums ``F = (fx, fy)`` (a :data:`LOAD_SOLUTION` column: the loads
+    from ``F``, the forces at those loads, ``|G(F) - F|``) and the Newton iterate ``F_next``."""
+    geo = geometry(P, K)
+    fx_next, fy_next, gx, gy = newton_update(geo, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:],
+                                             fx, fy)
+    loads = wheel_loads(geo, fx, fy)
+    per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
+    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2)), fx_next, fy_next
+
+
+def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tuple[Any, Any]:
+    """State derivative and outputs (:data:`STATES`, :data:`OUTPUTS`) from the kinematics ``K`` and the
+    load solution ``S``."""
+    ops = model_ops(structure, P)
+    m, izz, a, b = P.mass_kg, P.izz_kgm2, P.a_m, P.b_m
+    pos = wheel_positions(P)
+    fx_sum = sum(S[f"fx_vehicle_N_{w}"] for w in WHEELS)
+    fy_sum = sum(S[f"fy_vehicle_N_{w}"] for w in WHEELS)
+    mz = sum(pos[w][0] * S[f"fy_vehicle_N_{w}"] - pos[w][1] * S[f"fx_vehicle_N_{w}"] for w in WHEELS)
+    gx, gy, gz = K.gx_mps2, K.gy_mps2, K.gz_mps2
     ax, ay = fx_sum / m + gx, fy_sum / m + gy
     r_dot = mz / izz
 
@@ -133,16 +169,105 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
         "s_m": speed,
     })
 
-    roll, pitch = roll_pitch(gx, gy, gz)
+    roll, pitch = roll_pitch(gx, gy, gz) if structure.sloped else (0.0, 0.0)
     y: dict[str, Any] = {
         "speed_mps": speed, "beta_rad": ca.atan2(X.v_mps, X.u_mps), "ax_mps2": ax, "ay_mps2": ay,
         "yaw_accel_radps2": r_dot, "roll_rad": roll, "pitch_rad": pitch,
-        "fz_total_N": sum(loads), "load_residual_g": residual / (m * G_MPS2),
+        "fz_total_N": sum(S[f"fz_N_{w}"] for w in WHEELS), "load_residual_g": S.load_residual_N / (m * G_MPS2),
         "fx_tires_N": fx_sum, "fy_tires_N": fy_sum,
     }
-    for w, fz in zip(WHEELS, loads):
-        tf = per_tire[w][0]
-        y |= {f"fz_{w}_N": fz, f"fx_{w}_N": tf.fx, f"fy_{w}_N": tf.fy, f"alpha_{w}_rad": kin[w][4],
-              f"delta_{w}_rad": delta[w], f"skid_lat_{w}": tf.skid_lat, f"skid_long_{w}": tf.skid_long,
-              f"mark_{w}": ops.max(tf.skid_lat, tf.skid_long * ops.indicator(1 - tps[w].eta_a - 1e-9))}
+    for w in WHEELS:
+        eta_a = P[f"eta_a_{w}"]
+        y |= {f"fz_{w}_N": S[f"fz_N_{w}"], f"fx_{w}_N": S[f"fx_N_{w}"], f"fy_{w}_N": S[f"fy_N_{w}"],
+              f"alpha_{w}_rad": ca.atan2(K[f"sin_alpha_{w}"], K[f"cos_alpha_{w}"]),
+              f"delta_{w}_rad": K[f"delta_{w}_rad"] if w in ("lf", "rf") else 0.0,
+              f"skid_lat_{w}": S[f"skid_lat_{w}"], f"skid_long_{w}": S[f"skid_long_{w}"],
+              f"mark_{w}": ops.max(S[f"skid_lat_{w}"], S[f"skid_long_{w}"] * ops.indicator(1 - eta_a - 1e-9))}
     return xdot, OUTPUTS.pack(y)
+
+
+def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any] | None = None,
+        iterations: int | None = None, outputs: Layout = OUTPUTS) -> tuple[Any, Any]:
+    """State derivative and output vector at ``(x, u, p)``, the load loop run a fixed number of times.
+
+    Parameters
+    ----------
+    structure : ModelStructure
+        Exact or smooth, rolloff rows, load iterations.
+    x, u, p : SX/MX/DM column vectors
+        In the layouts :data:`STATES`, :data:`INPUTS` and ``structure.params()``.
+    guess : (fx, fy), optional
+        Start of the load iteration (tire-force sums, N); default :func:`cold_guess`.
+    iterations : int, optional
+        Load iterations; default ``structure.load_iterations``.
+    outputs : Layout
+        The outputs to return: :data:`OUTPUTS` (default) or a layout of some of its fields.
+
+    Returns
+    -------
+    xdot, y : column vectors in :data:`STATES` and ``outputs`` layout (SI).
+    """
+    X, U, P = STATES.view(x), INPUTS.view(u), structure.params().view(p)
+    K = KINEMATICS.view(kinematics(structure, X, U, P))
+    geo = geometry(P, K)
+
+    def forces_at(loads: tuple[Any, ...]) -> tuple[Any, Any, Any]:
+        out = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
+        return sum(o[1] for o in out.values()), sum(o[2] for o in out.values()), out
+
+    fx0, fy0 = guess if guess is not None else cold_guess(X, P, K)
+    k = iterations or structure.load_iterations
+    if structure.load_solver == "newton":
+        loads, per_tire, residual = newton_loads(
+            geo, forces_at, fx0, fy0, k, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:])
+    else:
+        loads, per_tire, residual = consistent_loads(geo, forces_at, fx0, fy0, k)
+    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(_solution(loads, per_tire, residual)))
+    return xdot, _select(y, outputs)
+
+
+def _select(y: Any, outputs: Layout) -> Any:
+    """The ``outputs`` fields of an :data:`OUTPUTS` column."""
+    return y if outputs is OUTPUTS else ca.vertcat(*[y[OUTPUTS.index(f)] for f in outputs.fields])
+
+
+@lru_cache(maxsize=None)
+def rhs_functions(structure: ModelStructure, outputs: Layout = OUTPUTS) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The parts of :func:`rhs` as SX Functions, for a load loop that stops when it has converged.
+
+    ``kinematics(x, u, p) -> (k, F0)``: the :data:`KINEMATICS` column and the cold start;
+    ``load_iteration(k, u, p, F) -> (solution, F_next)``: :func:`load_newton_iteration`;
+    ``motion(x, p, k, solution) -> (xdot, y)``: :func:`motion`, ``y`` in ``outputs`` layout.
+    """
+    x, u, p = STATES.sym(), INPUTS.sym(), structure.params().sym()
+    k, sol, F = KINEMATICS.sym(), LOAD_SOLUTION.sym(), ca.SX.sym("F", 2)
+    X, U, P, K = STATES.view(x), INPUTS.view(u), structure.params().view(p), KINEMATICS.view(k)
+    k_expr = kinematics(structure, X, U, P)
+    kin = ca.Function("kinematics", [x, u, p], ca.cse([k_expr, ca.vertcat(*cold_guess(X, P, KINEMATICS.view(k_expr)))]),
+                      ["x", "u", "p"], ["k", "F0"])
+    s, fxn, fyn = load_newton_iteration(structure, U, P, K, F[0], F[1])
+    it = ca.Function("load_iteration", [k, u, p, F], ca.cse([s, ca.vertcat(fxn, fyn)]),
+                     ["k", "u", "p", "F"], ["solution", "F_next"])
+    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(sol))
+    mo = ca.Function("motion", [x, p, k, sol], ca.cse([xdot, _select(y, outputs)]), ["x", "p", "k", "solution"],
+                     ["xdot", "y"])
+    return kin, it, mo
+
+
+def rhs_converged(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any] | None = None,
+                  iterations: int | None = None, outputs: Layout = OUTPUTS) -> tuple[Any, Any]:
+    """:func:`rhs` with a load loop that stops at ``structure.load_tolerance_g`` (MX arguments).
+
+    Each iteration after the first runs only while the residual is above the tolerance (a
+    short-circuiting ``Function.if_else``, so a converged stage costs nothing more); at most
+    ``iterations`` (default ``structure.load_iterations``) Newton updates, the same iterates as
+    :func:`rhs`, which it equals wherever the loop has not converged earlier.
+    """
+    kin, it, mo = rhs_functions(structure, outputs)
+    P = structure.params().view(p)
+    k, F0 = kin(x, u, p)
+    F = ca.vertcat(*guess) if guess is not None else F0
+    tol = structure.load_tolerance_g * G_MPS2 * P.mass_kg
+    sol = converged_loads(it, [k, u, p], F, tol, LOAD_SOLUTION.index("load_residual_N"),
+                          iterations or structure.load_iterations)
+    return mo(x, p, k, sol)

@@ -22,14 +22,17 @@ from typing import Any, Callable
 
 import casadi as ca
 
-from .dynamics import rhs
-from .layout import INPUTS, OUTPUTS, STATES
+from .dynamics import rhs, rhs_converged
+from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, Layout
 from .model import ModelStructure
 from .ops import EXACT
 from .tables import lerp_table
 
 ORDER = 2
 """Global order of accuracy of Heun's method."""
+
+STAGE_OUTPUTS = Layout("stage output", STEP_OUTPUTS.fields + ("fx_tires_N", "fy_tires_N"))
+"""What one stage hands on: the step's outputs and the tire-force sums that start the corrector's loop."""
 
 
 def heun(
@@ -39,38 +42,51 @@ def heun(
     dt: Any,
 ) -> tuple[Any, Any]:
     """One Heun step. ``inputs_at(state, stage)`` gives the inputs at a stage (0: start, 1: end);
-    ``f(x, u, y_predictor)`` gets the predictor stage's outputs at the corrector (None before).
+    ``f(x, u, y_predictor)`` returns the state derivative and :data:`STAGE_OUTPUTS`, and gets the
+    predictor stage's outputs at the corrector (None before).
 
-    Returns the next state and the outputs at the step's start, whose ``load_residual_g`` is the
-    larger of the two stages' load-loop residuals (the step's loads are consistent to that)."""
+    Returns the next state and the :data:`STEP_OUTPUTS` at the step's start, whose
+    ``load_residual_g`` is the larger of the two stages' load-loop residuals (the step's loads are
+    consistent to that)."""
     k1, y = f(x, inputs_at(x, 0), None)
     xp = x + dt * k1
     k2, y2 = f(xp, inputs_at(xp, 1), y)
-    r = OUTPUTS.index("load_residual_g")
-    y = ca.vertcat(y[:r], ca.fmax(y[r], y2[r]), y[r + 1:])
-    return x + 0.5 * dt * (k1 + k2), y
+    Y, Y2 = STAGE_OUTPUTS.view(y), STAGE_OUTPUTS.view(y2)
+    y_step = STEP_OUTPUTS.pack({n: ca.fmax(Y[n], Y2[n]) if n == "load_residual_g" else Y[n]
+                               for n in STEP_OUTPUTS.fields})
+    return x + 0.5 * dt * (k1 + k2), y_step
 
 
 def model_rhs(structure: ModelStructure, p: Any) -> Callable[[Any, Any, Any], tuple[Any, Any]]:
     """The right-hand side for :func:`heun`: the corrector's load loop starts from the predictor's
-    converged tire-force sums and runs ``structure.corrector_iterations`` iterations."""
+    converged tire-force sums and runs at most ``structure.corrector_iterations`` iterations (with a
+    load tolerance, :func:`~edsvs_opt.dynamics.rhs_converged`, on MX arguments)."""
+    f_rhs = rhs_converged if structure.load_tolerance_g > 0 else rhs
 
     def f(x: Any, u: Any, y_pred: Any) -> tuple[Any, Any]:
         if y_pred is None:
-            return rhs(structure, x, u, p)
-        Y = OUTPUTS.view(y_pred)
-        return rhs(structure, x, u, p, (Y.fx_tires_N, Y.fy_tires_N), structure.corrector_iterations)
+            return f_rhs(structure, x, u, p, outputs=STAGE_OUTPUTS)
+        Y = STAGE_OUTPUTS.view(y_pred)
+        return f_rhs(structure, x, u, p, (Y.fx_tires_N, Y.fy_tires_N), structure.corrector_iterations,
+                     outputs=STAGE_OUTPUTS)
 
     return f
 
 
+def _sym(structure: ModelStructure) -> type:
+    """The symbol type of a structure's Functions: MX for an early-stopping load loop, else SX."""
+    return ca.MX if structure.load_tolerance_g > 0 else ca.SX
+
+
 def step_function(structure: ModelStructure) -> ca.Function:
-    """``step(x, u0, u1, p, dt) -> (x_next, y)``: one Heun step with inputs linear over it."""
-    x = STATES.sym()
-    u0 = ca.SX.sym("u0", len(INPUTS))
-    u1 = ca.SX.sym("u1", len(INPUTS))
-    p = structure.params().sym()
-    dt = ca.SX.sym("dt")
+    """``step(x, u0, u1, p, dt) -> (x_next, y)``: one Heun step with inputs linear over it, ``y`` the
+    :data:`STEP_OUTPUTS` at its start."""
+    kind = _sym(structure)
+    x = STATES.sym(kind)
+    u0 = kind.sym("u0", len(INPUTS))
+    u1 = kind.sym("u1", len(INPUTS))
+    p = structure.params().sym(kind)
+    dt = kind.sym("dt")
     xn, y = heun(model_rhs(structure, p), x, lambda _x, k: (u0, u1)[k], dt)
     return ca.Function("step", [x, u0, u1, p, dt], [xn, y], ["x", "u0", "u1", "p", "dt"], ["x_next", "y"])
 
@@ -81,15 +97,16 @@ def distance_step_function(structure: ModelStructure, rows: int) -> ca.Function:
     ``table`` holds the distance breakpoints (``rows``) followed by one column of ``rows`` values per
     input (column-major, :data:`INPUTS` order), linearly interpolated with end values held.
     """
-    x, p, dt = STATES.sym(), structure.params().sym(), ca.SX.sym("dt")
-    table = ca.SX.sym("table", rows * (1 + len(INPUTS)))
-    s_break = [table[k] for k in range(rows)]
+    kind = _sym(structure)
+    x, p, dt = STATES.sym(kind), structure.params().sym(kind), kind.sym("dt")
+    table = kind.sym("table", rows * (1 + len(INPUTS)))
+    s_sym, t_sym = ca.SX.sym("s"), ca.SX.sym("table", rows * (1 + len(INPUTS)))
+    lookup = ca.Function("inputs_at_distance", [s_sym, t_sym], [ca.vertcat(*[
+        lerp_table(EXACT, s_sym, [t_sym[k] for k in range(rows)], [t_sym[rows * (1 + j) + k] for k in range(rows)])
+        for j in range(len(INPUTS))])])
 
     def inputs_at(xx: Any, _stage: int) -> Any:
-        s = STATES.view(xx).s_m
-        cols = [lerp_table(EXACT, s, s_break, [table[rows * (1 + j) + k] for k in range(rows)])
-                for j in range(len(INPUTS))]
-        return ca.vertcat(*cols)
+        return lookup(STATES.view(xx).s_m, table)
 
     xn, y = heun(model_rhs(structure, p), x, inputs_at, dt)
     return ca.Function("step_s", [x, table, p, dt], [xn, y], ["x", "table", "p", "dt"], ["x_next", "y"])
@@ -97,9 +114,10 @@ def distance_step_function(structure: ModelStructure, rows: int) -> ca.Function:
 
 def outputs_function(structure: ModelStructure) -> ca.Function:
     """``outputs(x, u, p) -> (xdot, y)``: the right-hand side and outputs at one point."""
-    x, u, p = STATES.sym(), INPUTS.sym(), structure.params().sym()
-    xdot, y = rhs(structure, x, u, p)
+    kind = _sym(structure)
+    x, u, p = STATES.sym(kind), INPUTS.sym(kind), structure.params().sym(kind)
+    xdot, y = (rhs_converged if kind is ca.MX else rhs)(structure, x, u, p)
     return ca.Function("outputs", [x, u, p], [xdot, y], ["x", "u", "p"], ["xdot", "y"])
 
 
-__all__ = ["ORDER", "heun", "step_function", "distance_step_function", "outputs_function", "OUTPUTS"]
+__all__ = ["ORDER", "STAGE_OUTPUTS", "STEP_OUTPUTS", "heun", "step_function", "distance_step_function", "outputs_function", "OUTPUTS"]

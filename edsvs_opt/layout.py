@@ -152,3 +152,12 @@ OUTPUTS = Layout(
         ]
     ),
 )
+
+STEP_OUTPUTS = Layout(
+    "step output",
+    _flatten([per_wheel("fz", "_N"), ("roll_rad", "pitch_rad", "ax_mps2", "ay_mps2", "load_residual_g"),
+              per_wheel("mark")]),
+)
+"""The outputs the integrator step returns at every step (a subset of :data:`OUTPUTS`, same names):
+what the run's termination events, its summary peaks, its tire marks and a reconstruction's path
+constraints read. The full :data:`OUTPUTS` are evaluated at the output rows only."""

@@ -71,6 +71,35 @@ def consistent_loads(
     return loads, payload, residual
 
 
+def newton_update(
+    geo: Geometry, wheel_forces: Callable[[int, Any], tuple[Any, Any]], fx: Any, fy: Any
+) -> tuple[Any, Any, Any, Any]:
+    """One Newton iteration of the load loop at the force sums ``F = (fx, fy)`` (N).
+
+    With ``G(F) = forces(wheel_loads(F))`` the loop is ``G(F) = F``; the iteration solves the 2x2
+    system ``(dG/dF - I) dF = F - G(F)``. ``wheel_forces(i, fz_i)`` gives wheel ``i``'s force in vehicle
+    axes from its own load only, so ``dG/dF = sum_i (dF_i/dFz_i) (dFz_i/dF)`` needs one derivative
+    direction per wheel (the load map is linear), half the work of differentiating ``G`` directly.
+    Returns ``(fx_next, fy_next, G_x(F), G_y(F))``.
+    """
+    F = ca.SX.sym("F", 2)
+    dload_dF = ca.jacobian(ca.vertcat(*wheel_loads(geo, F[0], F[1])), F)  # 4x2, constant in F
+    z = ca.SX.sym("fz", 4)
+    per_wheel = [wheel_forces(i, z[i]) for i in range(4)]
+    fw = ca.vertcat(*[ca.vertcat(*f) for f in per_wheel])  # 8: (fx_i, fy_i) per wheel
+    dfw = ca.vertcat(*[ca.jacobian(ca.vertcat(*per_wheel[i]), z[i]) for i in range(4)])  # 8x1
+    loads = ca.vertcat(*wheel_loads(geo, fx, fy))
+    g, dg = ca.substitute([fw, dfw], [z], [loads])
+    gx = g[0] + g[2] + g[4] + g[6]
+    gy = g[1] + g[3] + g[5] + g[7]
+    dL = ca.substitute(dload_dF, F, ca.vertcat(fx, fy))
+    j = [[sum(dg[2 * i + r] * dL[i, c] for i in range(4)) for c in range(2)] for r in range(2)]
+    r0, r1 = gx - fx, gy - fy
+    a, b, c, d = j[0][0] - 1, j[0][1], j[1][0], j[1][1] - 1
+    det = a * d - b * c
+    return fx - (d * r0 - b * r1) / det, fy - (-c * r0 + a * r1) / det, gx, gy
+
+
 def newton_loads(
     geo: Geometry,
     forces_at: Callable[[tuple[Any, Any, Any, Any]], tuple[Any, Any, Any]],
@@ -79,35 +108,37 @@ def newton_loads(
     iterations: int,
     wheel_forces: Callable[[int, Any], tuple[Any, Any]] | None = None,
 ) -> tuple[tuple[Any, Any, Any, Any], Any, Any]:
-    """Solve the load -> force loop by Newton's method on the two force sums (same returns as
-    :func:`consistent_loads`).
+    """Solve the load -> force loop by ``iterations`` Newton iterations (:func:`newton_update`) on the
+    two force sums (same returns as :func:`consistent_loads`).
 
-    With ``G(F) = forces(wheel_loads(F))`` the loop is ``G(F) = F``; each iteration solves the 2x2
-    system ``(dG/dF - I) dF = F - G(F)``. ``wheel_forces(i, fz_i)`` gives wheel ``i``'s force in vehicle
-    axes from its own load only, so ``dG/dF = sum_i (dF_i/dFz_i) (dFz_i/dF)`` needs one derivative
-    direction per wheel (the load map is linear), half the work of differentiating ``G`` directly.
     Newton converges quadratically: three iterations bring the examples' worst residual below 1e-6 g.
     """
     if iterations < 1:
         raise ValueError(f"load iterations must be >= 1, got {iterations}")
-    F = ca.SX.sym("F", 2)
-    dload_dF = ca.jacobian(ca.vertcat(*wheel_loads(geo, F[0], F[1])), F)  # 4x2, constant in F
-    z = ca.SX.sym("fz", 4)
-    per_wheel = [wheel_forces(i, z[i]) for i in range(4)]
-    fw = ca.vertcat(*[ca.vertcat(*f) for f in per_wheel])  # 8: (fx_i, fy_i) per wheel
-    dfw = ca.vertcat(*[ca.jacobian(ca.vertcat(*per_wheel[i]), z[i]) for i in range(4)])  # 8x1
     fx, fy = fx0, fy0
     for _ in range(iterations):
-        loads = ca.vertcat(*wheel_loads(geo, fx, fy))
-        g, dg = ca.substitute([fw, dfw], [z], [loads])
-        gx = g[0] + g[2] + g[4] + g[6]
-        gy = g[1] + g[3] + g[5] + g[7]
-        dL = ca.substitute(dload_dF, F, ca.vertcat(fx, fy))
-        j = [[sum(dg[2 * i + r] * dL[i, c] for i in range(4)) for c in range(2)] for r in range(2)]
-        r0, r1 = gx - fx, gy - fy
-        a, b, c, d = j[0][0] - 1, j[0][1], j[1][0], j[1][1] - 1
-        det = a * d - b * c
-        fx, fy = fx - (d * r0 - b * r1) / det, fy - (-c * r0 + a * r1) / det
+        fx, fy, _, _ = newton_update(geo, wheel_forces, fx, fy)
     loads = wheel_loads(geo, fx, fy)
     fx_new, fy_new, payload = forces_at(loads)
     return loads, payload, ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2)
+
+
+def converged_loads(iteration: ca.Function, data: list[Any], F0: Any, tol: Any, residual_index: int,
+                    max_updates: int) -> Any:
+    """Iterate ``(solution, F_next) = iteration(*data, F)`` from ``F0`` until the solution's residual
+    (row ``residual_index``) is at most ``tol``, with at most ``max_updates`` updates (MX).
+
+    Every iteration after the first is a short-circuiting ``Function.if_else``: once converged the
+    remaining ones only pass the solution on. Returns the last solution.
+    """
+    names = [f"a{i}" for i in range(len(data))]
+    ins = [ca.SX.sym(n, iteration.sparsity_in(i)) for i, n in enumerate(names)]
+    F = ca.SX.sym("F", iteration.sparsity_in(len(data)))
+    sol = ca.SX.sym("solution", iteration.sparsity_out(0))
+    again = ca.Function("load_again", [*ins, F, sol], iteration(*ins, F))
+    done = ca.Function("load_done", [*ins, F, sol], [sol, F])
+    step = ca.Function.if_else("load_iteration_if", again, done)
+    sol, F = iteration(*data, F0)
+    for _ in range(max_updates):
+        sol, F = step(sol[residual_index] > tol, *data, F, sol)
+    return sol

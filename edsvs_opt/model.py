@@ -21,6 +21,8 @@ from .vehicle import Vehicle
 
 DEFAULT_LOAD_ITERATIONS = 4
 DEFAULT_CORRECTOR_ITERATIONS = 3
+DEFAULT_LOAD_TOLERANCE_G = 1e-10
+"""The exact model's load-loop tolerance, g: each stage's loop stops once its residual is below it."""
 REST_BLEND_SPEED_PER_STEP = 30.0
 """The smooth twin's rest blend speed per second of integrator step, m/s per s (0.3 m/s at 10 ms)."""
 
@@ -59,6 +61,11 @@ class ModelStructure:
     sloped : bool
         False leaves the holding force of braked wheels at rest out: exact on a level road, where it
         is zero (:func:`pack_params` refuses a grade or cross-slope for such a structure).
+    load_tolerance_g : float
+        0: every load loop runs its full iteration count (one SX expression; the smooth twin, whose
+        derivatives must not jump). > 0: each loop stops as soon as its residual is at most this
+        (in g), the iteration counts above being the most it runs (the step is then an MX Function
+        of SX parts). The exact model's default is :data:`DEFAULT_LOAD_TOLERANCE_G`.
 
     :meth:`fitted` gives the leanest structure that is exact for a vehicle and a surface.
     """
@@ -70,6 +77,7 @@ class ModelStructure:
     corrector_iterations: int = DEFAULT_CORRECTOR_ITERATIONS
     antilock: bool = True
     sloped: bool = True
+    load_tolerance_g: float = 0.0
 
     @classmethod
     def fitted(cls, vehicle: Vehicle, surface: Surface, **kwargs: object) -> "ModelStructure":
@@ -88,6 +96,12 @@ class ModelStructure:
             raise InputError(f"corrector_iterations = {self.corrector_iterations!r}: expected an integer in 1..50")
         if self.load_solver not in ("newton", "fixed_point"):
             raise InputError(f"load_solver = {self.load_solver!r}: expected 'newton' or 'fixed_point'")
+        tol = self.load_tolerance_g
+        if not (isinstance(tol, (int, float)) and not isinstance(tol, bool) and 0 <= tol < 1e-3):
+            raise InputError(f"load_tolerance_g = {tol!r}: expected 0 (fixed iterations) or a tolerance in (0, 1e-3) g")
+        if tol > 0 and (self.smooth or self.load_solver != "newton"):
+            raise InputError(f"load_tolerance_g = {tol!r}: an early-stopping load loop is for the exact model with "
+                             f"the Newton solver (the smooth twin's derivatives must not jump); use 0")
         for name in ("smooth", "antilock", "sloped"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} = {getattr(self, name)!r}: expected True or False")
@@ -96,7 +110,7 @@ class ModelStructure:
     def key(self) -> str:
         return (f"r{self.rolloff_rows}-{self.load_solver}{self.load_iterations}c{self.corrector_iterations}-"
                 f"{'smooth' if self.smooth else 'exact'}{'' if self.antilock else '-noabs'}"
-                f"{'' if self.sloped else '-level'}")
+                f"{'' if self.sloped else '-level'}{f'-tol{self.load_tolerance_g:g}' if self.load_tolerance_g else ''}")
 
     def params(self) -> Layout:
         """The parameter layout ``p`` for this structure."""

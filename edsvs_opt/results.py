@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .layout import INPUTS, OUTPUTS, STATES, WHEELS
+from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEELS, Layout
 from .surface import G_MPS2
 
 TERMINATIONS = {
@@ -33,21 +33,21 @@ def wheel_ground_positions(vehicle: Any, X: np.ndarray, wheel: str) -> np.ndarra
     return np.stack([S.x_m + xw * c - yw * s, S.y_m + xw * s + yw * c], axis=1)
 
 
-def tire_marks(vehicle: Any, t: np.ndarray, X: np.ndarray, Y: np.ndarray, thin: int) -> dict[str, list[np.ndarray]]:
+def tire_marks(vehicle: Any, t: np.ndarray, X: np.ndarray, Y: np.ndarray, thin: int,
+               layout: Layout = STEP_OUTPUTS) -> dict[str, list[np.ndarray]]:
     """For each wheel, the polylines of its ground position while its mark flag is on.
 
     Flags are read at every integration step, so a mark starts and ends at the step where it does;
     points inside a mark are thinned to every ``thin``-th step. Each polyline has columns t, x, y.
+    ``Y`` holds the outputs in ``layout`` (rows = samples).
     """
-    Yv = OUTPUTS.view(Y.T)
     marks: dict[str, list[np.ndarray]] = {}
     for w in WHEELS:
-        on = np.asarray(Yv[f"mark_{w}"]) > 0.5
-        pos = wheel_ground_positions(vehicle, X, w)
-        runs, lines = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0])), []
+        on = Y[:, layout.index(f"mark_{w}")] > 0.5
+        runs, lines = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0])), []
         for a, b in zip(runs[::2], runs[1::2]):
             idx = np.unique(np.r_[np.arange(a, b, thin), b - 1])
-            lines.append(np.column_stack([t[idx], pos[idx]]))
+            lines.append(np.column_stack([t[idx], wheel_ground_positions(vehicle, X[idx], w)]))
         marks[w] = lines
     return marks
 
@@ -75,10 +75,10 @@ TRAJECTORY_COLUMNS = (
 )
 
 
-def step_extremes(Y: np.ndarray) -> dict:
-    """Extremes of an output history ``Y`` (rows = samples, :data:`OUTPUTS` columns): the summary's
+def step_extremes(Y: np.ndarray, layout: Layout = STEP_OUTPUTS) -> dict:
+    """Extremes of an output history ``Y`` (rows = samples, ``layout`` columns): the summary's
     peaks, taken at every integration step by :func:`edsvs_opt.simulate`."""
-    Yv = OUTPUTS.view(Y.T)
+    Yv = layout.view(Y.T)
     return {
         "max_load_residual_g": float(np.max(Yv.load_residual_g)),
         "max_lateral_accel_g": float(np.max(np.abs(Yv.ay_mps2)) / G_MPS2),
@@ -176,7 +176,7 @@ class SimulationResult:
         marks = {w: [{"start_time_s": float(m[0, 0]), "end_time_s": float(m[-1, 0]),
                       "length_m": float(np.sum(np.hypot(*np.diff(m[:, 1:], axis=0).T)))} for m in self.tire_marks[w]]
                  for w in WHEELS}
-        ex = self.extremes or step_extremes(self.outputs)
+        ex = self.extremes or step_extremes(self.outputs, OUTPUTS)
         return {
             "problem": self.problem.name,
             "vehicle": self.problem.vehicle.name,

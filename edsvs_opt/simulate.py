@@ -14,10 +14,10 @@ import threading
 import casadi as ca
 import numpy as np
 
-from .build import CHUNK_STEPS, build
+from .build import CHUNK_STEPS, OUTPUT_BLOCK, Built, build
 from .errors import InputError
-from .layout import INPUTS, OUTPUTS, STATES, WHEEL_NAMES, WHEELS
-from .model import ModelStructure, pack_params, rest_blend_speed
+from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEEL_NAMES, WHEELS
+from .model import DEFAULT_LOAD_TOLERANCE_G, ModelStructure, pack_params, rest_blend_speed
 from .problem import Problem
 from .results import SimulationResult, step_extremes, tire_marks
 
@@ -26,8 +26,9 @@ ROLL_PITCH_LIMIT_RAD = math.radians(15.0)
 
 
 def model_structure(problem: Problem) -> ModelStructure:
-    """The exact model's structure for a problem."""
-    return ModelStructure.fitted(problem.vehicle, problem.surface, load_iterations=problem.simulation.load_iterations)
+    """The exact model's structure for a problem (its load loops stop once converged)."""
+    return ModelStructure.fitted(problem.vehicle, problem.surface, load_iterations=problem.simulation.load_iterations,
+                                 load_tolerance_g=DEFAULT_LOAD_TOLERANCE_G)
 
 
 def problem_params(problem: Problem, structure: ModelStructure, smoothing: float = 0.0) -> np.ndarray:
@@ -68,6 +69,7 @@ class ChunkCaller:
 
 
 _WORK = threading.local()
+_STEP_COLUMNS = [OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]
 
 
 def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +84,21 @@ def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
         X, Y = np.empty((rows, nx)), np.empty((rows, ny))
         _WORK.X, _WORK.Y = X, Y
     return X[:rows], Y[:rows]
+
+
+def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Every output (rows = points, :data:`OUTPUTS` columns) at the states ``X`` and inputs ``U``,
+    evaluated in compiled blocks of :data:`~edsvs_opt.build.OUTPUT_BLOCK` points."""
+    B, n = OUTPUT_BLOCK, len(X)
+    call = ChunkCaller(built.outputs_block)
+    full = -(-n // B) * B
+    Y = np.empty((full, len(OUTPUTS)))
+    xdot = np.empty((B, X.shape[1]))
+    Xp, Up = np.empty((full, X.shape[1])), np.empty((full, U.shape[1]))
+    Xp[:n], Up[:n], Xp[n:], Up[n:] = X, U, X[-1], U[-1]  # the last block padded with the last point
+    for k in range(0, full, B):
+        call.into([xdot, Y[k:k + B]], Xp[k:k + B], Up[k:k + B], p)
+    return Y[:n]
 
 
 def _check_start(problem: Problem, y0: np.ndarray) -> None:
@@ -100,45 +117,57 @@ def _check_start(problem: Problem, y0: np.ndarray) -> None:
                              f"15 deg small-angle limit of the model", field="surface")
 
 
+_FZ = [STEP_OUTPUTS.index(f"fz_{w}_N") for w in WHEELS]
+_ROLL_PITCH = [STEP_OUTPUTS.index("roll_rad"), STEP_OUTPUTS.index("pitch_rad")]
+_BRAKES = [INPUTS.index(f"brake_{w}") for w in WHEELS]
+_UVR = [STATES.index("u_mps"), STATES.index("v_mps"), STATES.index("r_radps")]
+
+
+def _first_row(flags: np.ndarray) -> int:
+    """Index of the first True, or the length if none."""
+    return int(np.argmax(flags)) if flags.any() else len(flags)
+
+
 def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, t0: float) -> tuple[int, str, str]:
     """First event in a chunk: (index of the last kept state in X, termination, message) or (-1, '', '').
 
-    ``X[j]`` is the state before step ``j``, ``X[j + 1]`` after it; ``Y[j]`` the outputs at ``X[j]``.
+    ``X[j]`` is the state before step ``j``, ``X[j + 1]`` after it; ``Y[j]`` the :data:`STEP_OUTPUTS`
+    at ``X[j]``. Each test is a few whole-array operations (this runs once per chunk).
     """
     dt = problem.simulation.timestep_s
-    Yv, Xv, Uv = OUTPUTS.view(Y.T), STATES.view(X.T), INPUTS.view(U.T)
     n = Y.shape[0]
-    fz = np.stack([Yv.wheel("fz", w, "_N") for w in WHEELS], axis=1)
-    lift = fz < 0
-    tilt = (np.abs(Yv.roll_rad) > ROLL_PITCH_LIMIT_RAD) | (np.abs(Yv.pitch_rad) > ROLL_PITCH_LIMIT_RAD)
-    bad = ~np.all(np.isfinite(X[1:]), axis=1)
-    braking = np.zeros(n, bool)
-    for w in WHEELS:
-        braking |= Uv[f"brake_{w}"] > 0
-    u, v, r = Xv.u_mps, Xv.v_mps, Xv.r_radps
-    speed_after = np.hypot(u[1:], v[1:])
-    reversed_ = u[1:] * u[:-1] + v[1:] * v[:-1] <= 0
-    half_l = 0.5 * problem.vehicle.wheelbase_m
-    v_rest = problem.simulation.rest_speed_mps
-    rest = braking & ((speed_after < v_rest) | reversed_) & (np.abs(r[1:]) * half_l < v_rest)
+    fz = Y[:, _FZ]
+    j_lift = _first_row((fz < 0).any(axis=1))
+    tilt = np.abs(Y[:, _ROLL_PITCH]).max(axis=1) > ROLL_PITCH_LIMIT_RAD
+    j_tilt = _first_row(tilt)
+    j_bad = _first_row(~np.isfinite(X[1:]).all(axis=1))
+    j_rest = n
+    braking = (U[:, _BRAKES] > 0).any(axis=1)
+    if braking.any():
+        u, v, r = X[:, _UVR].T
+        v_rest = problem.simulation.rest_speed_mps
+        stopped = (np.hypot(u[1:], v[1:]) < v_rest) | (u[1:] * u[:-1] + v[1:] * v[:-1] <= 0)
+        j_rest = _first_row(braking & stopped & (np.abs(r[1:]) * (0.5 * problem.vehicle.wheelbase_m) < v_rest))
+    # (row, priority, termination, message) of each event; the earliest wins, ties by priority
     candidates = []
-    if lift.any():
-        j = int(np.argmax(lift.any(axis=1)))
-        w = WHEELS[int(np.argmax(lift[j]))]
+    if j_lift < n:
+        j = j_lift
+        w = WHEELS[int(np.argmax(fz[j] < 0))]
         candidates.append((j, 0, "wheel_lift_off",
                            f"wheel lift-off at t = {t0 + j * dt:.3f} s: the {WHEEL_NAMES[w]} wheel load went negative "
                            f"({fz[j, WHEELS.index(w)]:.1f} N); run halted (yaw-plane model, no rollover)"))
-    if tilt.any():
-        j = int(np.argmax(tilt))
+    if j_tilt < n:
+        j = j_tilt
+        roll, pitch = Y[j, _ROLL_PITCH]
         candidates.append((j, 1, "excessive_roll_pitch",
                            f"Excessive Roll or Pitch at t = {t0 + j * dt:.3f} s: roll "
-                           f"{math.degrees(Yv.roll_rad[j]):.1f} deg, pitch {math.degrees(Yv.pitch_rad[j]):.1f} deg "
+                           f"{math.degrees(roll):.1f} deg, pitch {math.degrees(pitch):.1f} deg "
                            f"exceed 15 deg; run terminated (fatal)"))
-    if rest.any():
-        j = int(np.argmax(rest))
+    if j_rest < n:
+        j = j_rest
         candidates.append((j + 1, 2, "at_rest", f"vehicle at rest at t = {t0 + (j + 1) * dt:.3f} s"))
-    if bad.any():
-        j = int(np.argmax(bad))
+    if j_bad < n:
+        j = j_bad
         candidates.append((j, 3, "numerical_failure",
                            f"the state became non-finite at t = {t0 + (j + 1) * dt:.3f} s; run halted"))
     if not candidates:
@@ -186,8 +215,8 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     dt, n, C = sim.timestep_s, sim.n_steps, CHUNK_STEPS
     call = ChunkCaller(built.sim_chunk)
     # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
-    # k, row k of Y the outputs there; each chunk writes its rows in place
-    X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(y0))
+    # k, row k of Y the step outputs there; each chunk writes its rows in place
+    X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(STEP_OUTPUTS))
     X_all[0] = x0
     # inputs at every step: a time table's known beforehand, a distance table's read per chunk
     U_run = np.empty((n + C + 1, len(INPUTS))) if distance else drv.values_at(np.arange(n + C + 1) * dt)
@@ -215,12 +244,16 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     X = X_all[:k + 1]
     U_steps = U_run[:k]
     u_last = U_steps[-1] if len(U_steps) else u_start
-    Y_all[k] = np.asarray(built.outputs(X[-1], u_last, p)[1]).ravel()
-    Y = Y_all[:k + 1]
     U_all = np.vstack([U_steps, u_last[None, :]])
     t = np.arange(len(X)) * dt
-    marks = tire_marks(problem.vehicle, t, X, Y, sim.output_every)
     keep = np.unique(np.r_[np.arange(0, len(X), sim.output_every), len(X) - 1])
-    return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y[keep], inputs=U_all[keep],
+    # every output at the output rows; the step outputs (which drove the events and hold the larger
+    # of both stages' load residuals) as the steps gave them, the last row's from its evaluation
+    Y_out = _outputs_at(built, X[keep], U_all[keep], p)
+    Y_all[k] = Y_out[-1, _STEP_COLUMNS]
+    Y = Y_all[:k + 1]
+    Y_out[:, _STEP_COLUMNS] = Y[keep]
+    marks = tire_marks(problem.vehicle, t, X, Y, sim.output_every)
+    return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y_out, inputs=U_all[keep],
                             termination=termination, termination_time_s=float(t[-1]), messages=messages,
                             tire_marks=marks, compiled=built.compiled, extremes=step_extremes(Y))

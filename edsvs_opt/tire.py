@@ -75,6 +75,11 @@ def attempted_force(tp: TireParams, command: Any, mode: Any, fz: Any) -> Any:
     return mode * command * tp.mu_p * fz * tp.n_tires + (1 - mode) * command
 
 
+def acute_slip_angle(ops: Exact, cos_a: Any, sin_a: Any) -> Any:
+    """The acute angle (rad, 0..pi/2) between the contact-point velocity and the wheel plane."""
+    return ca.atan2(ops.abs(sin_a), ops.abs(cos_a))
+
+
 def fiala_lateral(ops: Exact, tp: TireParams, fz: Any, sin_a: Any) -> tuple[Any, Any]:
     """Free-rolling Fiala lateral force of the position (N) and the saturation flag.
 
@@ -104,6 +109,7 @@ def tire_forces(
     rolloff: Sequence[Any],
     gravity: tuple[Any, Any, Any] | None = None,
     antilock: bool = True,
+    alpha_acute: Any = None,
 ) -> TireForces:
     """Forces of one tire position from its load, slip angle and driver commands.
 
@@ -125,6 +131,9 @@ def tire_forces(
         Enables the holding force of a braked wheel at rest (see :func:`holding_force`).
     antilock : bool
         False leaves the antilock branch out (exact when ``tp.eta_a`` is 0).
+    alpha_acute : scalar, optional
+        :func:`acute_slip_angle` of ``(cos_a, sin_a)`` when the caller has it already (it does not
+        depend on the load, so a load iteration need not recompute it).
     """
     fz = fz_position / tp.n_tires  # per-tire load: the seed's F_z
     fz_pos_g = ops.max(fz, FZ_FLOOR_N) * tp.n_tires  # F_z (1 + IsDual), guarded
@@ -142,7 +151,8 @@ def tire_forces(
 
     # Friction reduced by the (acute) slip angle, floored at |mu_s cos(alpha)|.
     abs_cos = ops.abs(cos_a)
-    alpha_acute = ca.atan2(ops.abs(sin_a), abs_cos)
+    if alpha_acute is None:
+        alpha_acute = acute_slip_angle(ops, cos_a, sin_a)
     mu_mod = ops.max(tp.mu_p * (1.0 - MU_SLIP_ANGLE_GAIN * alpha_acute), tp.mu_s * abs_cos)
     f_max = mu_mod * fz_pos_g
 

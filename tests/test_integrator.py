@@ -15,7 +15,7 @@ from edsvs_opt.build import build
 from edsvs_opt.controls import Table
 from edsvs_opt.dynamics import rhs
 from edsvs_opt.integrator import ORDER, outputs_function, step_function
-from edsvs_opt.layout import INPUTS, OUTPUTS, STATES
+from edsvs_opt.layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS
 from edsvs_opt.model import ModelStructure, pack_params
 from edsvs_opt.build import CHUNK_STEPS
 from edsvs_opt.simulate import ChunkCaller, model_structure, problem_params
@@ -126,14 +126,17 @@ def test_chunk_caller_refuses_a_result_array_of_the_wrong_shape():
     pr = _lane_change(1e-3, end=0.1)
     call = ChunkCaller(build(model_structure(pr)).sim_chunk)
     with pytest.raises(ValueError, match=r"result 0: expected a C-contiguous \(1000, 7\) array, got \(999, 7\)"):
-        call.into([np.empty((999, 7)), np.empty((1000, len(OUTPUTS)))], pr.initial.vector())
+        call.into([np.empty((999, 7)), np.empty((1000, len(STEP_OUTPUTS)))], pr.initial.vector())
 
 
-def test_step_outputs_are_the_outputs_at_the_step_start():
-    x, u, p = _point()
-    _, y_step = step_function(STRUCT)(x, u, u, p, 0.001)
-    _, y_here = outputs_function(STRUCT)(x, u, p)
-    np.testing.assert_allclose(np.array(y_step), np.array(y_here), rtol=1e-13, atol=1e-12)
+@pytest.mark.parametrize("tolerance", [0.0, 1e-10])
+def test_step_outputs_are_the_outputs_at_the_step_start(tolerance):
+    # the residual is the larger of both stages' (both far below atol here)
+    structure = replace(STRUCT, load_tolerance_g=tolerance)
+    _, y_step = step_function(structure)(x := _point()[0], u := _point()[1], u, p := _point()[2], 0.001)
+    _, y_here = outputs_function(structure)(x, u, p)
+    want = np.array(y_here).ravel()[[OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]]
+    np.testing.assert_allclose(np.array(y_step).ravel(), want, rtol=1e-13, atol=1e-12)
 
 
 def test_corrector_warm_start_matches_a_fully_converged_corrector():

@@ -10,7 +10,7 @@ import pytest
 
 import edsvs_opt
 from edsvs_opt.errors import InputError
-from edsvs_opt.model import ModelStructure, pack_params
+from edsvs_opt.model import DEFAULT_LOAD_TOLERANCE_G, ModelStructure, pack_params
 from edsvs_opt.simulate import model_structure
 from edsvs_opt.surface import Surface
 
@@ -32,7 +32,8 @@ def test_lean_structure_gives_the_general_structure_result(name):
     # the branches left out are zero for these data, so the trajectories agree to rounding
     pr = edsvs_opt.load_problem(PROBLEMS / f"{name}.toml")
     lean = edsvs_opt.simulate(pr)
-    general = edsvs_opt.simulate(pr, structure=ModelStructure(rolloff_rows=len(pr.vehicle.rolloff.slip)))
+    general = edsvs_opt.simulate(pr, structure=ModelStructure(rolloff_rows=len(pr.vehicle.rolloff.slip),
+                                                              load_tolerance_g=DEFAULT_LOAD_TOLERANCE_G))
     assert lean.termination == general.termination
     assert len(lean.time_s) == len(general.time_s)
     for f in ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps"):

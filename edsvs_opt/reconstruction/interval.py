@@ -25,7 +25,7 @@ import numpy as np
 
 from ..build import compiled
 from ..integrator import step_function
-from ..layout import INPUTS, OUTPUTS, STATES, WHEELS
+from ..layout import INPUTS, STATES, STEP_OUTPUTS, WHEELS
 from ..model import ModelStructure
 
 PATH_OUTPUTS = tuple(f"fz_{w}_N" for w in WHEELS) + ("roll_rad", "pitch_rad")
@@ -77,7 +77,7 @@ def substep_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
         return ca.mtimes(A, c0 + (c1 - c0) * s) + uf if nc else uf
 
     xn, y = step(x, u_at(s0, uf0), u_at(s1, uf1), p, dt)
-    z = y[[OUTPUTS.index(n) for n in PATH_OUTPUTS]]
+    z = y[[STEP_OUTPUTS.index(n) for n in PATH_OUTPUTS]]
     data = [uf0, uf1, pfix, dt, s0, s1]
     names = ["uf0", "uf1", "pfix", "dt", "s0", "s1"]
     sub = ca.Function("sub", [x, c0, c1, theta, *data], ca.cse([xn, z]),
