@@ -10,10 +10,12 @@ The manoeuvre is the lane change (``problems/lane_change.toml``) run to 10 s at 
   compile) and again with that cache filled (``cold_cached_s``); ``import_s`` is the import of
   casadi + edsvs_opt in a fresh interpreter;
 * baseline: the same manoeuvre stepped by a Python loop, one call of the step Function per step:
-  ``built.step`` (SX, CasADi's virtual machine) -> ``python_loop_steps_per_s``; and the same step
+  ``built.step`` (CasADi's virtual machine) -> ``python_loop_steps_per_s``; and the same step
   compiled to C on its own -> ``python_loop_compiled_steps_per_s``. Each loop's final state must
   equal ``simulate``'s to 1e-9 relative (same model, same integrator), else the exit status is 1;
-* where the warm time goes: the bare compiled chunk calls with the inputs precomputed.
+* where the warm time goes: the bare compiled chunk calls with the inputs precomputed, and the
+  CasADi instruction counts of the step's parts (``instructions_per_step_max``: a step that runs
+  every load iteration; the exact model's loops stop once converged, so most steps run fewer).
 
 It prints human-readable lines, then as its LAST line ``key=value`` pairs separated by spaces. It
 never asserts a speed. ``--quick`` (fewer repeats, a 2,000-step Python loop) is for a smoke test.
@@ -124,6 +126,18 @@ def _compiled_step(step: ca.Function, directory: Path) -> ca.Function | None:
     return ca.external(step.name(), str(lib))
 
 
+def instruction_counts(structure) -> dict[str, int]:
+    """CasADi instruction counts of the step's parts, and of a step that runs every load iteration
+    (the fixed-count SX step: the most an early-stopping step can do)."""
+    from edsvs_opt.build import _cse
+    from edsvs_opt.dynamics import rhs_functions
+    from edsvs_opt.integrator import STAGE_OUTPUTS, step_function
+    kin, it, mo = rhs_functions(structure, STAGE_OUTPUTS)
+    full = _cse(step_function(dataclasses.replace(structure, load_tolerance_g=0.0)))
+    return {"kinematics": kin.n_instructions(), "load_iteration": it.n_instructions(),
+            "motion": mo.n_instructions(), "step_max": full.n_instructions()}
+
+
 def _buffer_runner(chunk: ca.Function, x0, U0s, U1s, p, dt):
     """A callable running the chunks through ``Function.buffer`` (numpy memory passed straight to the
     compiled code, no DM), or None if this CasADi has no buffer API."""
@@ -171,9 +185,9 @@ def _diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a 2,000-step Python loop (smoke test)")
-    ap.add_argument("--repeats", type=int, default=None, help="warm repeats (default 5, --quick 2)")
+    ap.add_argument("--repeats", type=int, default=None, help="warm repeats (default 20, --quick 3)")
     args = ap.parse_args(argv)
-    repeats = args.repeats or (2 if args.quick else 5)
+    repeats = args.repeats or (3 if args.quick else 20)
 
     problem = edsvs_opt.load_problem(PROBLEM)
     problem = dataclasses.replace(problem, simulation=dataclasses.replace(problem.simulation, end_time_s=END_TIME_S))
@@ -208,42 +222,22 @@ def main(argv: list[str] | None = None) -> int:
     U0s = [np.ascontiguousarray(Upad[c * CHUNK_STEPS:(c + 1) * CHUNK_STEPS].T) for c in range(chunks)]
     U1s = [np.ascontiguousarray(Upad[c * CHUNK_STEPS + 1:(c + 1) * CHUNK_STEPS + 1].T) for c in range(chunks)]
 
-    def chunks_numpy():  # what simulate does per chunk, minus the input table and the event search
-        x = x0
-        for c in range(chunks):
-            Xc, Yc = built.sim_chunk(x, U0s[c], U1s[c], p, dt)
-            Xc, Yc = np.asarray(Xc), np.asarray(Yc)
-            x = Xc[:, -1]
-
-    dm_args = [(ca.DM(U0s[c]), ca.DM(U1s[c])) for c in range(chunks)]
-    p_dm, dt_dm = ca.DM(p), ca.DM(dt)
-
-    def chunks_dm():  # DM in, DM out: no numpy conversion, still CasADi's Python call path
-        x = ca.DM(x0)
-        for c in range(chunks):
-            Xc, _ = built.sim_chunk(x, dm_args[c][0], dm_args[c][1], p_dm, dt_dm)
-            x = Xc[:, -1]
-
     chunks_buffer = _buffer_runner(built.sim_chunk, x0, U0s, U1s, p, dt)  # the compiled code alone
-
-    chunk_s, _ = _best(chunks_numpy, max(2 * repeats, 5))
-    chunk_dm_s, _ = _best(chunks_dm, max(2 * repeats, 5))
-    chunk_sps, chunk_dm_sps = n / chunk_s, n / chunk_dm_s
-    eval_s = _best(chunks_buffer, max(2 * repeats, 5))[0] if chunks_buffer else chunk_dm_s
+    eval_s = _best(chunks_buffer, max(2 * repeats, 5))[0]
     chunk_eval_sps = n / eval_s
-    if chunks_buffer and n % CHUNK_STEPS == 0:  # the buffer path must reproduce simulate's final state
+    if n % CHUNK_STEPS == 0:  # the bare chunks must reproduce simulate's final state
         _, rel = _diff(chunks_buffer(), result.states[-1])
         if not rel <= REL_TOL:
             failures.append(f"Function.buffer chunk run differs from simulate's final state by {rel:.3g} relative")
-    print(f"  bare sim_chunk calls, {chunks} x {CHUNK_STEPS} steps, inputs precomputed: "
-          f"numpy in/out (as simulate) {chunk_s * 1e3:.1f} ms -> {chunk_sps:,.0f} steps/s; "
-          f"DM in/out {chunk_dm_s * 1e3:.1f} ms -> {chunk_dm_sps:,.0f} steps/s; "
-          + (f"Function.buffer (no conversion) {eval_s * 1e3:.1f} ms -> {chunk_eval_sps:,.0f} steps/s"
-             if chunks_buffer else "Function.buffer unavailable"))
-    print(f"  warm simulate {warm_s * 1e3:.1f} ms = compiled evaluation {eval_s * 1e3:.1f} ms "
-          f"({eval_s / warm_s:.0%}) + numpy<->DM conversion at the call {max(chunk_s - eval_s, 0) * 1e3:.1f} ms "
-          f"({max(chunk_s - eval_s, 0) / warm_s:.0%}) + the rest of simulate (input tables, event search, "
-          f"stacking, tire marks) {max(warm_s - chunk_s, 0) * 1e3:.1f} ms ({max(warm_s - chunk_s, 0) / warm_s:.0%})")
+    print(f"  bare sim_chunk calls, {chunks} x {CHUNK_STEPS} steps, inputs precomputed, Function.buffer: "
+          f"{eval_s * 1e3:.1f} ms -> {chunk_eval_sps:,.0f} steps/s")
+    print(f"  warm simulate {warm_s * 1e3:.1f} ms = compiled chunks {eval_s * 1e3:.1f} ms ({eval_s / warm_s:.0%}) + "
+          f"the rest of simulate (input tables, event search, outputs at the output rows, tire marks) "
+          f"{max(warm_s - eval_s, 0) * 1e3:.1f} ms ({max(warm_s - eval_s, 0) / warm_s:.0%})")
+    counts = instruction_counts(structure)
+    print(f"  CasADi instructions: kinematics {counts['kinematics']}, load iteration {counts['load_iteration']}, "
+          f"motion {counts['motion']} (each run twice a step, the load iteration until converged); a step with "
+          f"every load iteration: {counts['step_max']}")
 
     # ---------------------------------------------------------------- cold, fresh processes
     with tempfile.TemporaryDirectory(prefix="edsvs_bench_cache_") as cache:
@@ -267,17 +261,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fresh interpreter: import casadi + edsvs_opt {import_s:.3f} s; bare python startup {startup_s:.3f} s")
 
     # ---------------------------------------------------------------- baseline: Python loop
-    n_instr = built.step.n_instructions()
     x_ref = result.states[n_loop // sim.output_every]  # simulate's state after n_loop steps
     loop_s, x_loop = _python_loop(built.step, x0, U, p, dt, n_loop)
     loop_sps = n_loop / loop_s
     d_abs, d_rel = _diff(x_loop, x_ref)
     if not d_rel <= REL_TOL:
         failures.append(f"SX python loop state differs from simulate's by {d_rel:.3g} relative")
-    print(f"python loop, built.step (SX, CasADi VM), {n_loop} steps: {loop_s:.2f} s -> {loop_sps:,.0f} steps/s; "
+    print(f"python loop, built.step (CasADi VM), {n_loop} steps: {loop_s:.2f} s -> {loop_sps:,.0f} steps/s; "
           f"state at step {n_loop} vs simulate: max abs diff {d_abs:.3g}, max rel diff {d_rel:.3g}")
-    print(f"  step Function: {n_instr} CasADi instructions per step; warm simulate "
-          f"{1e9 / warm_sps / n_instr:.2f} ns per instruction")
 
     extra = {}
     with tempfile.TemporaryDirectory(prefix="edsvs_bench_step_") as tmp:
@@ -302,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ratio = warm_sps / loop_sps
     target_fraction = warm_sps / TARGET_STEPS_PER_S
-    print(f"warm simulate / SX python loop = {ratio:.1f}x; warm simulate is {target_fraction:.3f} of the "
+    print(f"warm simulate / python loop = {ratio:.1f}x; warm simulate is {target_fraction:.3f} of the "
           f"{TARGET_STEPS_PER_S:,.0f} steps/s target (bare chunk eval: {chunk_eval_sps / TARGET_STEPS_PER_S:.3f})")
 
     kv = {
@@ -317,10 +308,9 @@ def main(argv: list[str] | None = None) -> int:
         "python_loop_steps": str(n_loop),
         "python_loop_max_rel_diff": f"{d_rel:.3g}",
         **extra,
-        "chunk_steps_per_s": f"{chunk_sps:.0f}",
-        "chunk_dm_steps_per_s": f"{chunk_dm_sps:.0f}",
         "chunk_eval_steps_per_s": f"{chunk_eval_sps:.0f}",
-        "instructions_per_step": str(n_instr),
+        "instructions_per_step_max": str(counts["step_max"]),
+        "instructions_per_load_iteration": str(counts["load_iteration"]),
         "warm_over_python_loop": f"{ratio:.3f}",
         "target_fraction": f"{target_fraction:.4f}",
         "steps": str(n),

@@ -23,6 +23,7 @@ from typing import Callable
 import casadi as ca
 
 from .cache import cache_dir
+from .dynamics import outputs_at_iterate
 from .integrator import distance_step_function, outputs_function, step_function
 from .model import ModelStructure
 
@@ -30,7 +31,8 @@ CHUNK_STEPS = 1000
 """Steps per call of the compiled simulation chunk (``step.mapaccum``)."""
 
 OUTPUT_BLOCK = 250
-"""Points per call of the compiled block of full outputs (``outputs.map``, the run's output rows)."""
+"""Points per call of the compiled block of full outputs at the run's output rows
+(:func:`~edsvs_opt.dynamics.outputs_at_iterate` mapped)."""
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
@@ -81,7 +83,7 @@ class Built:
     step: ca.Function  # (x, u0, u1, p, dt) -> (x_next, y), SX, never compiled: for symbolic use
     sim_chunk: ca.Function  # (x0, U0[n], U1[n], p, dt) -> (X[n], Y[n])
     outputs: ca.Function  # (x, u, p) -> (xdot, y)
-    outputs_block: ca.Function  # (X[B], U[B], p) -> (Xdot[B], Y[B]): outputs at OUTPUT_BLOCK points
+    outputs_block: ca.Function  # (X[B], U[B], p, F[B]) -> (Xdot[B], Y[B]): outputs at B points and load iterates
     compiled: bool
     library: Path | None
 
@@ -165,7 +167,7 @@ def build(structure: ModelStructure, compile: bool = True, distance_rows: int = 
             sim = chunk_function(_cse(distance_step_function(structure, distance_rows)), CHUNK_STEPS, "sim_chunk_s", ())
         else:
             sim = chunk_function(step, CHUNK_STEPS, "sim_chunk", ("u0", "u1"))
-        block = outputs.map("outputs_block", "serial", OUTPUT_BLOCK, [2], [])
+        block = outputs_at_iterate(structure).map("outputs_block", "serial", OUTPUT_BLOCK, [2], [])
         return [sim, outputs, block]
 
     if not compile:

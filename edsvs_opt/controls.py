@@ -49,6 +49,8 @@ class Table:
 
     def __call__(self, index: np.ndarray) -> np.ndarray:
         """Linear interpolation with end values held (``numpy.interp``)."""
+        if len(self.at) == 1:  # a constant
+            return np.full(np.shape(index), float(self.values[0]))
         return np.interp(index, self.at, self.values)
 
 
@@ -121,7 +123,10 @@ class DriverInputs:
         """Inputs at the given index values: array of shape (len(index), len(INPUTS))."""
         index = np.atleast_1d(np.asarray(index, dtype=float))
         tabs = self.tables()
-        return np.stack([tabs[f](index) for f in INPUTS.fields], axis=1)
+        out = np.empty((len(index), len(INPUTS)))
+        for j, f in enumerate(INPUTS.fields):
+            out[:, j] = tabs[f](index)
+        return out
 
     def merged(self, pad_to: int = 8) -> np.ndarray:
         """All tables on one breakpoint grid, for distance indexing inside the step Function.

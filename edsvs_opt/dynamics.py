@@ -41,9 +41,10 @@ and slip-angle cosines and sines, the slip angles, gravity in tire axes)."""
 
 _WHEEL_FORCES = ("fz_N", "fx_N", "fy_N", "skid_lat", "skid_long", "fx_vehicle_N", "fy_vehicle_N")
 LOAD_SOLUTION = Layout("load solution", tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_FORCES)
-                       + ("load_residual_N",))
+                       + ("load_residual_N", "load_fx_N", "load_fy_N"))
 """What the load loop hands on: per wheel the load, the tire-axis forces, the skid flags and the
-vehicle-axis forces, and the loop's residual ``|G(F) - F|`` (N)."""
+vehicle-axis forces; the loop's residual ``|G(F) - F|`` (N) and its iterate ``F`` (the force sums the
+loads come from, N)."""
 
 
 def model_ops(structure: ModelStructure, p: View) -> Exact:
@@ -118,8 +119,9 @@ def cold_guess(X: View, P: View, K: View) -> tuple[Any, Any]:
     return -m * K.gx_mps2, m * (X.u_mps * X.r_radps - K.gy_mps2)
 
 
-def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], residual: Any) -> Any:
-    out: dict[str, Any] = {"load_residual_N": residual}
+def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], residual: Any,
+              iterate: tuple[Any, Any]) -> Any:
+    out: dict[str, Any] = {"load_residual_N": residual, "load_fx_N": iterate[0], "load_fy_N": iterate[1]}
     for w, fz in zip(WHEELS, loads):
         tf, fxv, fyv = per_tire[w]
         out |= {f"fz_N_{w}": fz, f"fx_N_{w}": tf.fx, f"fy_N_{w}": tf.fy, f"skid_lat_{w}": tf.skid_lat,
@@ -136,7 +138,16 @@ def load_newton_iteration(structure: ModelStructure, U: View, P: View, K: View, 
                                              fx, fy)
     loads = wheel_loads(geo, fx, fy)
     per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
-    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2)), fx_next, fy_next
+    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy)), fx_next, fy_next
+
+
+def load_solution_at(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any) -> Any:
+    """The :data:`LOAD_SOLUTION` at the iterate ``F = (fx, fy)``, without a Newton update."""
+    geo = geometry(P, K)
+    loads = wheel_loads(geo, fx, fy)
+    per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
+    gx, gy = sum(o[1] for o in per_tire.values()), sum(o[2] for o in per_tire.values())
+    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy))
 
 
 def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tuple[Any, Any]:
@@ -174,7 +185,7 @@ def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tup
         "speed_mps": speed, "beta_rad": ca.atan2(X.v_mps, X.u_mps), "ax_mps2": ax, "ay_mps2": ay,
         "yaw_accel_radps2": r_dot, "roll_rad": roll, "pitch_rad": pitch,
         "fz_total_N": sum(S[f"fz_N_{w}"] for w in WHEELS), "load_residual_g": S.load_residual_N / (m * G_MPS2),
-        "fx_tires_N": fx_sum, "fy_tires_N": fy_sum,
+        "fx_tires_N": fx_sum, "fy_tires_N": fy_sum, "load_fx_N": S.load_fx_N, "load_fy_N": S.load_fy_N,
     }
     for w in WHEELS:
         eta_a = P[f"eta_a_{w}"]
@@ -218,11 +229,11 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
     fx0, fy0 = guess if guess is not None else cold_guess(X, P, K)
     k = iterations or structure.load_iterations
     if structure.load_solver == "newton":
-        loads, per_tire, residual = newton_loads(
+        loads, per_tire, residual, iterate = newton_loads(
             geo, forces_at, fx0, fy0, k, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:])
     else:
-        loads, per_tire, residual = consistent_loads(geo, forces_at, fx0, fy0, k)
-    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(_solution(loads, per_tire, residual)))
+        loads, per_tire, residual, iterate = consistent_loads(geo, forces_at, fx0, fy0, k)
+    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(_solution(loads, per_tire, residual, iterate)))
     return xdot, _select(y, outputs)
 
 
@@ -271,3 +282,14 @@ def rhs_converged(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tupl
     sol = converged_loads(it, [k, u, p], F, tol, LOAD_SOLUTION.index("load_residual_N"),
                           iterations or structure.load_iterations)
     return mo(x, p, k, sol)
+
+
+def outputs_at_iterate(structure: ModelStructure) -> ca.Function:
+    """``outputs_at(x, u, p, F) -> (xdot, y)``: :func:`rhs` at the load loop's final iterate ``F``
+    (the ``load_fx_N``, ``load_fy_N`` outputs), so without the loop: the outputs a step found, at
+    about a fifth of the cost of solving for them again."""
+    x, u, p, F = STATES.sym(), INPUTS.sym(), structure.params().sym(), ca.SX.sym("F", 2)
+    X, U, P = STATES.view(x), INPUTS.view(u), structure.params().view(p)
+    K = KINEMATICS.view(kinematics(structure, X, U, P))
+    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(load_solution_at(structure, U, P, K, F[0], F[1])))
+    return ca.Function("outputs_at", [x, u, p, F], ca.cse([xdot, y]), ["x", "u", "p", "F"], ["xdot", "y"])

@@ -141,6 +141,7 @@ OUTPUTS = Layout(
         [
             ("speed_mps", "beta_rad", "ax_mps2", "ay_mps2", "yaw_accel_radps2"),
             ("roll_rad", "pitch_rad", "fz_total_N", "load_residual_g", "fx_tires_N", "fy_tires_N"),
+            ("load_fx_N", "load_fy_N"),  # the load loop's last iterate: the force sums the loads come from
             per_wheel("fz", "_N"),
             per_wheel("fx", "_N"),  # tire-axis longitudinal force
             per_wheel("fy", "_N"),  # tire-axis lateral force
@@ -156,8 +157,9 @@ OUTPUTS = Layout(
 STEP_OUTPUTS = Layout(
     "step output",
     _flatten([per_wheel("fz", "_N"), ("roll_rad", "pitch_rad", "ax_mps2", "ay_mps2", "load_residual_g"),
-              per_wheel("mark")]),
+              per_wheel("mark"), ("load_fx_N", "load_fy_N")]),
 )
 """The outputs the integrator step returns at every step (a subset of :data:`OUTPUTS`, same names):
 what the run's termination events, its summary peaks, its tire marks and a reconstruction's path
-constraints read. The full :data:`OUTPUTS` are evaluated at the output rows only."""
+constraints read, and the load loop's last iterate, from which the full :data:`OUTPUTS` are evaluated
+at the output rows only (:func:`edsvs_opt.dynamics.outputs_at_iterate`)."""

@@ -51,12 +51,13 @@ def consistent_loads(
     fx0: Any,
     fy0: Any,
     iterations: int,
-) -> tuple[tuple[Any, Any, Any, Any], Any, Any]:
+) -> tuple[tuple[Any, Any, Any, Any], Any, Any, tuple[Any, Any]]:
     """Solve loads = wheel_loads(forces(loads)) by a fixed number of fixed-point sweeps.
 
     ``forces_at(loads)`` returns ``(fx_sum, fy_sum, payload)``. Starting from ``(fx0, fy0)`` each sweep
     computes loads from the current force sums and forces from those loads. Returns the last loads,
-    the payload computed from them, and the residual ``|F_k - F_{k-1}|`` (N) of the last sweep.
+    the payload computed from them, the residual ``|F_k - F_{k-1}|`` (N) of the last sweep and the
+    force sums ``F_{k-1}`` those loads were computed from.
     The map is a strong contraction (its gain is of order ``h/L`` times the spread of the tires'
     force-per-load slopes), so a few sweeps reach 1e-6 g; ``tests/test_loads.py`` measures it.
     """
@@ -67,8 +68,9 @@ def consistent_loads(
         loads = wheel_loads(geo, fx, fy)
         fx_new, fy_new, payload = forces_at(loads)
         residual = ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2)
+        iterate = (fx, fy)
         fx, fy = fx_new, fy_new
-    return loads, payload, residual
+    return loads, payload, residual, iterate
 
 
 def newton_update(
@@ -107,9 +109,10 @@ def newton_loads(
     fy0: Any,
     iterations: int,
     wheel_forces: Callable[[int, Any], tuple[Any, Any]] | None = None,
-) -> tuple[tuple[Any, Any, Any, Any], Any, Any]:
+) -> tuple[tuple[Any, Any, Any, Any], Any, Any, tuple[Any, Any]]:
     """Solve the load -> force loop by ``iterations`` Newton iterations (:func:`newton_update`) on the
-    two force sums (same returns as :func:`consistent_loads`).
+    two force sums (same returns as :func:`consistent_loads`: the loads, the payload, the residual
+    ``|G(F) - F|`` and the last iterate ``F``).
 
     Newton converges quadratically: three iterations bring the examples' worst residual below 1e-6 g.
     """
@@ -120,7 +123,7 @@ def newton_loads(
         fx, fy, _, _ = newton_update(geo, wheel_forces, fx, fy)
     loads = wheel_loads(geo, fx, fy)
     fx_new, fy_new, payload = forces_at(loads)
-    return loads, payload, ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2)
+    return loads, payload, ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2), (fx, fy)
 
 
 def converged_loads(iteration: ca.Function, data: list[Any], F0: Any, tol: Any, residual_index: int,

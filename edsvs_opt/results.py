@@ -44,6 +44,9 @@ def tire_marks(vehicle: Any, t: np.ndarray, X: np.ndarray, Y: np.ndarray, thin: 
     marks: dict[str, list[np.ndarray]] = {}
     for w in WHEELS:
         on = Y[:, layout.index(f"mark_{w}")] > 0.5
+        if not on.any():
+            marks[w] = []
+            continue
         runs, lines = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0])), []
         for a, b in zip(runs[::2], runs[1::2]):
             idx = np.unique(np.r_[np.arange(a, b, thin), b - 1])

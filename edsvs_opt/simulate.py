@@ -70,6 +70,7 @@ class ChunkCaller:
 
 _WORK = threading.local()
 _STEP_COLUMNS = [OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]
+_ITERATE = [STEP_OUTPUTS.index("load_fx_N"), STEP_OUTPUTS.index("load_fy_N")]
 
 
 def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -86,23 +87,26 @@ def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
     return X[:rows], Y[:rows]
 
 
-def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Every output (rows = points, :data:`OUTPUTS` columns) at the states ``X`` and inputs ``U``,
-    evaluated in compiled blocks of :data:`~edsvs_opt.build.OUTPUT_BLOCK` points."""
+def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Every output (rows = points, :data:`OUTPUTS` columns) at the states ``X``, inputs ``U`` and load
+    iterates ``F`` (rows ``load_fx_N, load_fy_N``), in compiled blocks of
+    :data:`~edsvs_opt.build.OUTPUT_BLOCK` points."""
     B, n = OUTPUT_BLOCK, len(X)
     call = ChunkCaller(built.outputs_block)
     full = -(-n // B) * B
     Y = np.empty((full, len(OUTPUTS)))
     xdot = np.empty((B, X.shape[1]))
-    Xp, Up = np.empty((full, X.shape[1])), np.empty((full, U.shape[1]))
-    Xp[:n], Up[:n], Xp[n:], Up[n:] = X, U, X[-1], U[-1]  # the last block padded with the last point
+    pad = [np.empty((full, a.shape[1])) for a in (X, U, F)]
+    for a, b in zip(pad, (X, U, F)):
+        a[:n], a[n:] = b, b[-1]  # the last block padded with the last point
     for k in range(0, full, B):
-        call.into([xdot, Y[k:k + B]], Xp[k:k + B], Up[k:k + B], p)
+        call.into([xdot, Y[k:k + B]], pad[0][k:k + B], pad[1][k:k + B], p, pad[2][k:k + B])
     return Y[:n]
 
 
 def _check_start(problem: Problem, y0: np.ndarray) -> None:
-    Y = OUTPUTS.view(y0)
+    """Refuse a start the model cannot run from; ``y0`` the :data:`STEP_OUTPUTS` at t = 0."""
+    Y = STEP_OUTPUTS.view(y0)
     for w in WHEELS:
         fz = Y.wheel("fz", w, "_N")
         if fz < 0:
@@ -137,12 +141,15 @@ def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, 
     dt = problem.simulation.timestep_s
     n = Y.shape[0]
     fz = Y[:, _FZ]
+    braking = U[:, _BRAKES].max(axis=1) > 0
+    if (fz.min() >= 0 and np.abs(Y[:, _ROLL_PITCH]).max() <= ROLL_PITCH_LIMIT_RAD and np.isfinite(X[-1]).all()
+            and not braking.any()):
+        return -1, "", ""  # the common case, in a few whole-chunk reductions (a NaN fails the first test)
     j_lift = _first_row((fz < 0).any(axis=1))
     tilt = np.abs(Y[:, _ROLL_PITCH]).max(axis=1) > ROLL_PITCH_LIMIT_RAD
     j_tilt = _first_row(tilt)
     j_bad = _first_row(~np.isfinite(X[1:]).all(axis=1))
     j_rest = n
-    braking = (U[:, _BRAKES] > 0).any(axis=1)
     if braking.any():
         u, v, r = X[:, _UVR].T
         v_rest = problem.simulation.rest_speed_mps
@@ -208,9 +215,6 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     built = build(structure, compile, rows)
 
     x0 = problem.initial.vector()
-    u_start = drv.values_at([0.0])[0]
-    y0 = np.asarray(built.outputs(x0, u_start, p)[1]).ravel()
-    _check_start(problem, y0)
 
     dt, n, C = sim.timestep_s, sim.n_steps, CHUNK_STEPS
     call = ChunkCaller(built.sim_chunk)
@@ -228,6 +232,8 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
             call.into(outs, X_all[k], table, p, dt)
         else:
             call.into(outs, X_all[k], U_run[k:k + C], U_run[k + 1:k + C + 1], p, dt)
+        if k == 0:  # the outputs at t = 0 come first: refuse a start the model cannot run from
+            _check_start(problem, Y_all[0])
         m = min(C, n - k)
         before = X_all[k:k + m + 1]  # states before step j (row j) and after the last step
         if distance:
@@ -242,18 +248,22 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
         messages.append(f"end time reached at t = {n * dt:.3f} s")
 
     X = X_all[:k + 1]
-    U_steps = U_run[:k]
-    u_last = U_steps[-1] if len(U_steps) else u_start
-    U_all = np.vstack([U_steps, u_last[None, :]])
     t = np.arange(len(X)) * dt
-    keep = np.unique(np.r_[np.arange(0, len(X), sim.output_every), len(X) - 1])
-    # every output at the output rows; the step outputs (which drove the events and hold the larger
-    # of both stages' load residuals) as the steps gave them, the last row's from its evaluation
-    Y_out = _outputs_at(built, X[keep], U_all[keep], p)
-    Y_all[k] = Y_out[-1, _STEP_COLUMNS]
+    keep = np.arange(0, len(X), sim.output_every)
+    if keep[-1] != k:
+        keep = np.append(keep, k)
+    # the inputs at the kept rows; the final state keeps the last step's start inputs
+    inputs = U_run[keep]
+    if k > 0:
+        inputs[-1] = U_run[k - 1]
+    # the final state was no step's start: its outputs by a load solve
+    Y_all[k] = np.asarray(built.outputs(X[k], inputs[-1], p)[1]).ravel()[_STEP_COLUMNS]
     Y = Y_all[:k + 1]
+    # every output at the output rows, from the steps' load iterates; the step outputs (which drove
+    # the events and hold the larger of both stages' load residuals) as the steps gave them
+    Y_out = _outputs_at(built, X[keep], inputs, p, Y[keep][:, _ITERATE])
     Y_out[:, _STEP_COLUMNS] = Y[keep]
     marks = tire_marks(problem.vehicle, t, X, Y, sim.output_every)
-    return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y_out, inputs=U_all[keep],
+    return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y_out, inputs=inputs,
                             termination=termination, termination_time_s=float(t[-1]), messages=messages,
                             tire_marks=marks, compiled=built.compiled, extremes=step_extremes(Y))

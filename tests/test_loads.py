@@ -118,7 +118,7 @@ def test_hand_iteration_matrix():
 def test_consistent_loads_converges_to_fixed_point():
     # fixed point (I - J) F* = c, a 2x2 linear system
     f_star = np.linalg.solve(np.eye(2) - J, CVEC)
-    ld, payload, residual = consistent_loads(GEO, linear_forces, 0.0, 0.0, 30)
+    ld, payload, residual, _ = consistent_loads(GEO, linear_forces, 0.0, 0.0, 30)
     ld = [float(v) for v in ld]
     want = loads(float(f_star[0]), float(f_star[1]))
     assert ld == pytest.approx(want, rel=REL)
@@ -135,7 +135,7 @@ def test_residual_decreases_geometrically():
     r1 = J @ f0 + CVEC - f0  # first step F_1 - F_0
     res = []
     for k in range(1, 9):
-        _, _, r = consistent_loads(GEO, linear_forces, float(f0[0]), float(f0[1]), k)
+        _, _, r, _ = consistent_loads(GEO, linear_forces, float(f0[0]), float(f0[1]), k)
         res.append(float(r))
         # residual of sweep k is |F_k - F_{k-1}| = |J^(k-1) (F_1 - F_0)|
         assert res[-1] == pytest.approx(np.linalg.norm(np.linalg.matrix_power(J, k - 1) @ r1), rel=1e-8)
@@ -145,7 +145,7 @@ def test_residual_decreases_geometrically():
 
 
 def test_one_sweep_returns_loads_of_start_forces():
-    ld, payload, residual = consistent_loads(GEO, linear_forces, -1000.0, 2000.0, 1)
+    ld, payload, residual, _ = consistent_loads(GEO, linear_forces, -1000.0, 2000.0, 1)
     assert [float(v) for v in ld] == pytest.approx(loads(-1000.0, 2000.0), rel=REL)
     fx, fy, _ = linear_forces(loads(-1000.0, 2000.0))
     assert float(payload[1]) == pytest.approx(fx, rel=REL)
