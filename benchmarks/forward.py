@@ -14,7 +14,7 @@ The manoeuvre is the lane change (``problems/lane_change.toml``) run to 10 s at 
   compiled to C on its own -> ``python_loop_compiled_steps_per_s``. Each loop's final state must
   equal ``simulate``'s to 1e-9 relative (same model, same integrator), else the exit status is 1;
 * where the warm time goes: the bare compiled chunk calls with the inputs precomputed, and the
-  CasADi instruction counts of the step's parts (``instructions_per_step_max``: a step that runs
+  CasADi instruction counts of the step's parts (``instructions_per_step``: a step that runs
   every load iteration; the exact model's loops stop once converged, so most steps run fewer).
 
 It prints human-readable lines, then as its LAST line ``key=value`` pairs separated by spaces. It
@@ -309,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         "python_loop_max_rel_diff": f"{d_rel:.3g}",
         **extra,
         "chunk_eval_steps_per_s": f"{chunk_eval_sps:.0f}",
-        "instructions_per_step_max": str(counts["step_max"]),
+        "instructions_per_step": str(counts["step_max"]),
         "instructions_per_load_iteration": str(counts["load_iteration"]),
         "warm_over_python_loop": f"{ratio:.3f}",
         "target_fraction": f"{target_fraction:.4f}",

@@ -30,7 +30,7 @@ from .model import ModelStructure
 CHUNK_STEPS = 1000
 """Steps per call of the compiled simulation chunk (``step.mapaccum``)."""
 
-OUTPUT_BLOCK = 250
+OUTPUT_BLOCK = 100
 """Points per call of the compiled block of full outputs at the run's output rows
 (:func:`~edsvs_opt.dynamics.outputs_at_iterate` mapped)."""
 

@@ -59,7 +59,8 @@ class InitialState:
 class SimulationControls:
     """Integration timestep, output interval and end time (s); rest detection speed (m/s).
 
-    ``load_iterations`` is the number of Newton iterations of the load-transfer loop per evaluation.
+    ``load_iterations`` is the most Newton iterations of the load-transfer loop per evaluation (each
+    loop stops once its residual is at most :data:`~edsvs_opt.model.DEFAULT_LOAD_TOLERANCE_G`).
     """
 
     timestep_s: float = 0.001

@@ -69,6 +69,17 @@ class ChunkCaller:
 
 
 _WORK = threading.local()
+
+
+def _caller(f: "ca.Function") -> ChunkCaller:
+    """This thread's :class:`ChunkCaller` of ``f``, made once (a buffer costs about 0.05 ms)."""
+    callers = getattr(_WORK, "callers", None)
+    if callers is None:
+        callers = _WORK.callers = {}
+    hit = callers.get(id(f))
+    if hit is None or hit[0] is not f:
+        hit = callers[id(f)] = (f, ChunkCaller(f))
+    return hit[1]
 _STEP_COLUMNS = [OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]
 _ITERATE = [STEP_OUTPUTS.index("load_fx_N"), STEP_OUTPUTS.index("load_fy_N")]
 
@@ -92,7 +103,7 @@ def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray, F: np
     iterates ``F`` (rows ``load_fx_N, load_fy_N``), in compiled blocks of
     :data:`~edsvs_opt.build.OUTPUT_BLOCK` points."""
     B, n = OUTPUT_BLOCK, len(X)
-    call = ChunkCaller(built.outputs_block)
+    call = _caller(built.outputs_block)
     full = -(-n // B) * B
     Y = np.empty((full, len(OUTPUTS)))
     xdot = np.empty((B, X.shape[1]))
@@ -217,7 +228,7 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     x0 = problem.initial.vector()
 
     dt, n, C = sim.timestep_s, sim.n_steps, CHUNK_STEPS
-    call = ChunkCaller(built.sim_chunk)
+    call = _caller(built.sim_chunk)
     # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
     # k, row k of Y the step outputs there; each chunk writes its rows in place
     X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(STEP_OUTPUTS))
