@@ -119,11 +119,13 @@ class DriverInputs:
             out[f"throttle_{w}"] = self.throttle.get(w, zero)
         return out
 
-    def values_at(self, index: np.ndarray) -> np.ndarray:
-        """Inputs at the given index values: array of shape (len(index), len(INPUTS))."""
+    def values_at(self, index: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Inputs at the given index values: array of shape (len(index), len(INPUTS)), written into
+        ``out`` when given."""
         index = np.atleast_1d(np.asarray(index, dtype=float))
         tabs = self.tables()
-        out = np.empty((len(index), len(INPUTS)))
+        if out is None:
+            out = np.empty((len(index), len(INPUTS)))
         for j, f in enumerate(INPUTS.fields):
             out[:, j] = tabs[f](index)
         return out

@@ -57,6 +57,15 @@ class Exact:
         n = n + (n == 0)
         return x / n, y / n
 
+    def quadrant_angle(self, y: Any, x: Any) -> Any:
+        """``atan2(y, x)`` for ``x, y >= 0`` (rad, 0 .. pi/2; 0 at the origin), as ``atan(y / x)``.
+
+        The same angle to a rounding (the ratio's), at about half the cost of libm's ``atan2``; the
+        guard makes ``x = 0`` give pi/2 (``atan`` of 1e300) and the origin 0. The smooth twin keeps
+        ``atan2``, whose derivative stays finite where ``x`` vanishes.
+        """
+        return ca.atan(y / ca.fmax(x, 1e-300))
+
 
 class Smooth(Exact):
     """The smooth twin. ``eps`` is a float or a CasADi symbol (so a homotopy needs no rebuild)."""
@@ -98,6 +107,9 @@ class Smooth(Exact):
     def direction(self, x: Any, y: Any) -> tuple[Any, Any]:
         n = self.norm2(x, y)
         return x / n, y / n
+
+    def quadrant_angle(self, y: Any, x: Any) -> Any:
+        return ca.atan2(y, x)
 
 
 EXACT = Exact()

@@ -16,7 +16,7 @@ import numpy as np
 
 from .build import CHUNK_STEPS, OUTPUT_BLOCK, Built, build
 from .errors import InputError
-from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEEL_NAMES, WHEELS
+from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEEL_NAMES, WHEELS, Layout
 from .model import DEFAULT_LOAD_TOLERANCE_G, ModelStructure, pack_params, rest_blend_speed
 from .problem import Problem
 from .results import SimulationResult, step_extremes, tire_marks
@@ -84,18 +84,18 @@ _STEP_COLUMNS = [OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]
 _ITERATE = [STEP_OUTPUTS.index("load_fx_N"), STEP_OUTPUTS.index("load_fy_N")]
 
 
-def _work_arrays(rows: int, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
-    """This thread's full-resolution state and output arrays, reused from run to run.
+def _work_array(name: str, rows: int, cols: int) -> np.ndarray:
+    """This thread's work array ``name`` (at least ``rows`` x ``cols``), reused from run to run.
 
     A fresh multi-megabyte array costs a page fault per 4 kB page at its first touch, about as long
-    as the compiled chunks take to fill it; the result keeps copies of the rows it needs only. The
-    arrays of the thread's longest run so far stay allocated (about 0.5 kB per step).
+    as the compiled chunks take to fill it; a result keeps copies of the rows it needs only. The
+    arrays of the thread's longest run so far stay allocated (about 0.2 kB per step).
     """
-    X, Y = getattr(_WORK, "X", None), getattr(_WORK, "Y", None)
-    if X is None or X.shape[0] < rows or X.shape[1] != nx or Y.shape[1] != ny:
-        X, Y = np.empty((rows, nx)), np.empty((rows, ny))
-        _WORK.X, _WORK.Y = X, Y
-    return X[:rows], Y[:rows]
+    a = getattr(_WORK, name, None)
+    if a is None or a.shape[0] < rows or a.shape[1] != cols:
+        a = np.empty((rows, cols))
+        setattr(_WORK, name, a)
+    return a[:rows]
 
 
 def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -132,10 +132,18 @@ def _check_start(problem: Problem, y0: np.ndarray) -> None:
                              f"15 deg small-angle limit of the model", field="surface")
 
 
-_FZ = [STEP_OUTPUTS.index(f"fz_{w}_N") for w in WHEELS]
-_ROLL_PITCH = [STEP_OUTPUTS.index("roll_rad"), STEP_OUTPUTS.index("pitch_rad")]
-_BRAKES = [INPUTS.index(f"brake_{w}") for w in WHEELS]
-_UVR = [STATES.index("u_mps"), STATES.index("v_mps"), STATES.index("r_radps")]
+def _span(layout: Layout, names: list[str]) -> slice:
+    """The columns of ``names`` in ``layout`` as a slice (a view, no copy): they must be adjacent."""
+    idx = [layout.index(f) for f in names]
+    if idx != list(range(idx[0], idx[0] + len(idx))):
+        raise ValueError(f"{names} are not adjacent in the {layout.name} layout")
+    return slice(idx[0], idx[-1] + 1)
+
+
+_FZ = _span(STEP_OUTPUTS, [f"fz_{w}_N" for w in WHEELS])
+_ROLL_PITCH = _span(STEP_OUTPUTS, ["roll_rad", "pitch_rad"])
+_BRAKES = _span(INPUTS, [f"brake_{w}" for w in WHEELS])
+_UVR = _span(STATES, ["u_mps", "v_mps", "r_radps"])
 
 
 def _first_row(flags: np.ndarray) -> int:
@@ -152,10 +160,12 @@ def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, 
     dt = problem.simulation.timestep_s
     n = Y.shape[0]
     fz = Y[:, _FZ]
-    braking = U[:, _BRAKES].max(axis=1) > 0
-    if (fz.min() >= 0 and np.abs(Y[:, _ROLL_PITCH]).max() <= ROLL_PITCH_LIMIT_RAD and np.isfinite(X[-1]).all()
-            and not braking.any()):
+    rp = Y[:, _ROLL_PITCH]
+    brakes = U[:, _BRAKES]
+    if (fz.min() >= 0 and rp.max() <= ROLL_PITCH_LIMIT_RAD and rp.min() >= -ROLL_PITCH_LIMIT_RAD
+            and np.isfinite(X[-1]).all() and not brakes.max() > 0):
         return -1, "", ""  # the common case, in a few whole-chunk reductions (a NaN fails the first test)
+    braking = brakes.max(axis=1) > 0
     j_lift = _first_row((fz < 0).any(axis=1))
     tilt = np.abs(Y[:, _ROLL_PITCH]).max(axis=1) > ROLL_PITCH_LIMIT_RAD
     j_tilt = _first_row(tilt)
@@ -231,10 +241,12 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     call = _caller(built.sim_chunk)
     # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
     # k, row k of Y the step outputs there; each chunk writes its rows in place
-    X_all, Y_all = _work_arrays(n + C + 1, len(x0), len(STEP_OUTPUTS))
+    X_all, Y_all = _work_array("X", n + C + 1, len(x0)), _work_array("Y", n + C + 1, len(STEP_OUTPUTS))
     X_all[0] = x0
     # inputs at every step: a time table's known beforehand, a distance table's read per chunk
-    U_run = np.empty((n + C + 1, len(INPUTS))) if distance else drv.values_at(np.arange(n + C + 1) * dt)
+    U_run = _work_array("U", n + C + 1, len(INPUTS))
+    if not distance:
+        drv.values_at(np.arange(n + C + 1) * dt, out=U_run)
     k = 0
     termination, messages = "end_time", []
     while k < n:

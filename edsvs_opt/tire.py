@@ -77,7 +77,7 @@ def attempted_force(tp: TireParams, command: Any, mode: Any, fz: Any) -> Any:
 
 def acute_slip_angle(ops: Exact, cos_a: Any, sin_a: Any) -> Any:
     """The acute angle (rad, 0..pi/2) between the contact-point velocity and the wheel plane."""
-    return ca.atan2(ops.abs(sin_a), ops.abs(cos_a))
+    return ops.quadrant_angle(ops.abs(sin_a), ops.abs(cos_a))
 
 
 def fiala_lateral(ops: Exact, tp: TireParams, fz: Any, sin_a: Any) -> tuple[Any, Any]:

@@ -9,6 +9,7 @@ from dataclasses import replace
 import math
 
 import casadi as ca
+import numpy as np
 import pytest
 
 from edsvs_opt.ops import EXACT
@@ -331,3 +332,16 @@ def test_pure_sideways_slide_without_command_is_continuous():
     assert fx == 0.0 and skid_lat == 1.0
     assert skid_long == 0.0  # the tie F_max = 0 with no command stays rolling
     assert fy == pytest.approx(-MU_P * FZ, rel=REL)
+
+
+def test_quadrant_angle_is_atan2_in_the_first_quadrant():
+    # the exact ops compute the acute slip angle as atan(y / x): the same angle as atan2 to a few
+    # ulp, pi/2 on the y axis and 0 at the origin (a wheel at rest)
+    from edsvs_opt.ops import EXACT, Smooth
+    t = np.linspace(0.0, np.pi / 2, 1001)
+    y, x = np.sin(t), np.cos(t)
+    x[-1] = 0.0  # exactly sideways
+    got = np.array([float(EXACT.quadrant_angle(a, b)) for a, b in zip(y, x)])
+    np.testing.assert_allclose(got, np.arctan2(y, x), rtol=4e-16, atol=4e-16)
+    assert float(EXACT.quadrant_angle(0.0, 0.0)) == 0.0
+    assert float(Smooth(0.01).quadrant_angle(0.3, 0.4)) == pytest.approx(math.atan2(0.3, 0.4), rel=1e-15)
