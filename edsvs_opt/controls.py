@@ -123,11 +123,14 @@ class DriverInputs:
         """Inputs at the given index values: array of shape (len(index), len(INPUTS)), written into
         ``out`` when given."""
         index = np.atleast_1d(np.asarray(index, dtype=float))
-        tabs = self.tables()
+        tabs = [self.tables()[f] for f in INPUTS.fields]
         if out is None:
             out = np.empty((len(index), len(INPUTS)))
-        for j, f in enumerate(INPUTS.fields):
-            out[:, j] = tabs[f](index)
+        constant = [j for j, t in enumerate(tabs) if len(t.at) == 1]
+        out[:, constant] = [tabs[j].values[0] for j in constant]  # one assignment for the constant tables
+        for j, t in enumerate(tabs):
+            if len(t.at) > 1:
+                out[:, j] = t(index)
         return out
 
     def merged(self, pad_to: int = 8) -> np.ndarray:

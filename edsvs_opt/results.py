@@ -82,11 +82,13 @@ def step_extremes(Y: np.ndarray, layout: Layout = STEP_OUTPUTS) -> dict:
     """Extremes of an output history ``Y`` (rows = samples, ``layout`` columns): the summary's
     peaks, taken at every integration step by :func:`edsvs_opt.simulate`."""
     Yv = layout.view(Y.T)
+    ay = Yv.ay_mps2
+    fz_min = Y[:, [layout.index(f"fz_{w}_N") for w in WHEELS]].min(axis=0)
     return {
         "max_load_residual_g": float(np.max(Yv.load_residual_g)),
-        "max_lateral_accel_g": float(np.max(np.abs(Yv.ay_mps2)) / G_MPS2),
+        "max_lateral_accel_g": float(max(ay.max(), -ay.min()) / G_MPS2),
         "max_deceleration_g": float(max(0.0, -np.min(Yv.ax_mps2)) / G_MPS2),
-        "min_wheel_load_N": {w: float(np.min(Yv.wheel("fz", w, "_N"))) for w in WHEELS},
+        "min_wheel_load_N": {w: float(v) for w, v in zip(WHEELS, fz_min)},
     }
 
 

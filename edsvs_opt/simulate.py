@@ -162,9 +162,12 @@ def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, 
     fz = Y[:, _FZ]
     rp = Y[:, _ROLL_PITCH]
     brakes = U[:, _BRAKES]
-    if (fz.min() >= 0 and rp.max() <= ROLL_PITCH_LIMIT_RAD and rp.min() >= -ROLL_PITCH_LIMIT_RAD
+    # the common case in a few whole-chunk reductions (a NaN fails a test); on a level road roll and
+    # pitch are exactly 0
+    level = not problem.surface.sloped
+    if (fz.min() >= 0 and (level or (rp.max() <= ROLL_PITCH_LIMIT_RAD and rp.min() >= -ROLL_PITCH_LIMIT_RAD))
             and np.isfinite(X[-1]).all() and not brakes.max() > 0):
-        return -1, "", ""  # the common case, in a few whole-chunk reductions (a NaN fails the first test)
+        return -1, "", ""
     braking = brakes.max(axis=1) > 0
     j_lift = _first_row((fz < 0).any(axis=1))
     tilt = np.abs(Y[:, _ROLL_PITCH]).max(axis=1) > ROLL_PITCH_LIMIT_RAD
@@ -280,7 +283,9 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     if k > 0:
         inputs[-1] = U_run[k - 1]
     # the final state was no step's start: its outputs by a load solve
-    Y_all[k] = np.asarray(built.outputs(X[k], inputs[-1], p)[1]).ravel()[_STEP_COLUMNS]
+    y_last = np.empty((1, len(OUTPUTS)))
+    _caller(built.outputs).into([np.empty((1, len(x0))), y_last], X[k], inputs[-1], p)
+    Y_all[k] = y_last[0, _STEP_COLUMNS]
     Y = Y_all[:k + 1]
     # every output at the output rows, from the steps' load iterates; the step outputs (which drove
     # the events and hold the larger of both stages' load residuals) as the steps gave them
