@@ -126,10 +126,9 @@ class DriverInputs:
         tabs = [self.tables()[f] for f in INPUTS.fields]
         if out is None:
             out = np.empty((len(index), len(INPUTS)))
-        constant = [j for j, t in enumerate(tabs) if len(t.at) == 1]
-        out[:, constant] = [tabs[j].values[0] for j in constant]  # one assignment for the constant tables
+        out[...] = 0.0  # most tables are constant zeros: one contiguous fill, then the others
         for j, t in enumerate(tabs):
-            if len(t.at) > 1:
+            if len(t.at) > 1 or t.values[0] != 0.0:
                 out[:, j] = t(index)
         return out
 

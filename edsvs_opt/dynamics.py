@@ -190,7 +190,7 @@ def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tup
     for w in WHEELS:
         eta_a = P[f"eta_a_{w}"]
         y |= {f"fz_{w}_N": S[f"fz_N_{w}"], f"fx_{w}_N": S[f"fx_N_{w}"], f"fy_{w}_N": S[f"fy_N_{w}"],
-              f"alpha_{w}_rad": ca.atan2(K[f"sin_alpha_{w}"], K[f"cos_alpha_{w}"]),
+              f"alpha_{w}_rad": ops.full_angle(K[f"sin_alpha_{w}"], K[f"cos_alpha_{w}"], K[f"alpha_acute_rad_{w}"]),
               f"delta_{w}_rad": K[f"delta_{w}_rad"] if w in ("lf", "rf") else 0.0,
               f"skid_lat_{w}": S[f"skid_lat_{w}"], f"skid_long_{w}": S[f"skid_long_{w}"],
               f"mark_{w}": ops.max(S[f"skid_lat_{w}"], S[f"skid_long_{w}"] * ops.indicator(1 - eta_a - 1e-9))}

@@ -66,6 +66,11 @@ class Exact:
         """
         return ca.atan(y / ca.fmax(x, 1e-300))
 
+    def full_angle(self, y: Any, x: Any, acute: Any) -> Any:
+        """``atan2(y, x)`` over the full circle from ``acute = quadrant_angle(|y|, |x|)`` (rad), with no
+        further transcendental call: ``acute`` or ``pi - acute`` (by the sign of ``x``), signed as ``y``."""
+        return ca.copysign(ca.if_else(x >= 0, acute, ca.pi - acute), y)
+
 
 class Smooth(Exact):
     """The smooth twin. ``eps`` is a float or a CasADi symbol (so a homotopy needs no rebuild)."""
@@ -109,6 +114,9 @@ class Smooth(Exact):
         return x / n, y / n
 
     def quadrant_angle(self, y: Any, x: Any) -> Any:
+        return ca.atan2(y, x)
+
+    def full_angle(self, y: Any, x: Any, acute: Any) -> Any:
         return ca.atan2(y, x)
 
 

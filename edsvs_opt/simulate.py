@@ -42,18 +42,24 @@ def problem_params(problem: Problem, structure: ModelStructure, smoothing: float
 class ChunkCaller:
     """Calls a chunk Function on numpy memory through CasADi's buffer interface (no DM conversion).
 
-    Arguments are copied into arrays owned by this object; results are written straight into the
-    caller's arrays (rows ``(columns x rows)`` C-contiguous: CasADi's column-major matrices), so a run
-    neither copies nor stacks its chunks. The compiled code only ever sees memory that outlives the
-    call: the bound arrays are kept here until the next ``into``.
+    A large argument that is already a C-contiguous float array of the right size (a slice of a
+    run's input table) is passed to the compiled code as it is; any other is copied into an array
+    owned by this object. Results are written straight into the caller's arrays (rows ``(columns x
+    rows)`` C-contiguous: CasADi's column-major matrices), so a run neither copies nor stacks its
+    chunks. The compiled code only ever sees memory that outlives the call: the bound arrays are kept
+    here until the next ``into``.
     """
+
+    DIRECT = 64
+    """Arguments of more elements than this are passed without a copy when their memory allows."""
 
     def __init__(self, f: "ca.Function") -> None:
         self.args = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
         self.shapes = [(f.size2_out(i), f.size1_out(i)) for i in range(f.n_out())]
         self.buf, self.trigger = f.buffer()
         for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
+            self.buf.set_arg(i, memoryview(a.reshape(-1)))
+        self.direct = [False] * len(self.args)
         self.bound: list[np.ndarray] = []
 
     def into(self, outs: list[np.ndarray], *args: np.ndarray) -> None:
@@ -62,9 +68,19 @@ class ChunkCaller:
             if o.shape != shape or not o.flags.c_contiguous:
                 raise ValueError(f"result {i}: expected a C-contiguous {shape} array, got {o.shape}")
             self.buf.set_res(i, memoryview(o.reshape(-1)))
-        self.bound = list(outs)
-        for dst, src in zip(self.args, args):
+        bound = list(outs)
+        for i, (dst, src) in enumerate(zip(self.args, args)):
+            if (dst.size > self.DIRECT and isinstance(src, np.ndarray) and src.dtype == np.float64
+                    and src.flags.c_contiguous and src.size == dst.size):
+                self.buf.set_arg(i, memoryview(src.reshape(-1)))
+                self.direct[i] = True
+                bound.append(src)
+                continue
+            if self.direct[i]:  # back to the owned array
+                self.buf.set_arg(i, memoryview(dst.reshape(-1)))
+                self.direct[i] = False
             dst[...] = np.reshape(src, dst.shape)
+        self.bound = bound
         self.trigger()
 
 

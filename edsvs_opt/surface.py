@@ -65,12 +65,14 @@ class Surface:
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """In-plane unit vectors e1, e2 and the downward normal n, in earth axes (X, Y, Z down)."""
-        n = np.array([self.grade, self.cross_slope, 1.0])
-        n /= np.linalg.norm(n)
-        e1 = np.array([1.0, 0.0, 0.0]) - n[0] * n
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(n, e1)
-        return e1, e2, n
+        # plain floats: a run calls this once, and numpy's norm would wake the BLAS threads
+        k = math.sqrt(self.grade**2 + self.cross_slope**2 + 1.0)
+        n = (self.grade / k, self.cross_slope / k, 1.0 / k)
+        e1 = (1.0 - n[0] * n[0], -n[0] * n[1], -n[0] * n[2])
+        k1 = math.sqrt(sum(c * c for c in e1))
+        e1 = tuple(c / k1 for c in e1)
+        e2 = (n[1] * e1[2] - n[2] * e1[1], n[2] * e1[0] - n[0] * e1[2], n[0] * e1[1] - n[1] * e1[0])  # n x e1
+        return np.array(e1), np.array(e2), np.array(n)
 
     def gravity_components_mps2(self) -> tuple[float, float, float]:
         """Gravity along e1, e2 and n, m/s^2 (g_n = g cos of the plane's slope)."""

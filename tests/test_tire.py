@@ -345,3 +345,16 @@ def test_quadrant_angle_is_atan2_in_the_first_quadrant():
     np.testing.assert_allclose(got, np.arctan2(y, x), rtol=4e-16, atol=4e-16)
     assert float(EXACT.quadrant_angle(0.0, 0.0)) == 0.0
     assert float(Smooth(0.01).quadrant_angle(0.3, 0.4)) == pytest.approx(math.atan2(0.3, 0.4), rel=1e-15)
+
+
+def test_full_angle_from_the_acute_angle_is_atan2():
+    # the exact outputs' slip angle over the full circle comes from the acute angle (no second
+    # atan2): the same as atan2 to a few ulp in every quadrant, on the axes and at the origin
+    from edsvs_opt.ops import EXACT
+    t = np.linspace(-np.pi, np.pi, 2001)
+    y, x = np.sin(t), np.cos(t)
+    y[[0, -1]] = 0.0, -0.0  # rolling backward, both signs of zero
+    x[[500, 1500]] = 0.0  # exactly sideways
+    for a, b in [*zip(y, x), (0.0, 0.0)]:
+        acute = EXACT.quadrant_angle(abs(a), abs(b))
+        assert float(EXACT.full_angle(a, b, acute)) == pytest.approx(math.atan2(a, b), rel=1e-15, abs=1e-15)
