@@ -37,7 +37,7 @@ _WHEEL_KIN = ("cos_delta", "sin_delta", "cos_alpha", "sin_alpha", "alpha_acute_r
 KINEMATICS = Layout("kinematics", ("gx_mps2", "gy_mps2", "gz_mps2", "delta_lf_rad", "delta_rf_rad")
                     + tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_KIN))
 """The load-independent quantities of one evaluation (gravity in vehicle axes, per wheel the steer
-and slip-angle cosines and sines, the slip angles, gravity in tire axes)."""
+and slip-angle cosines and sines, the acute slip angles, gravity in tire axes)."""
 
 _WHEEL_FORCES = ("fz_N", "fx_N", "fy_N", "skid_lat", "skid_long", "fx_vehicle_N", "fy_vehicle_N")
 LOAD_SOLUTION = Layout("load solution", tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_FORCES)

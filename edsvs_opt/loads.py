@@ -134,12 +134,12 @@ def converged_loads(iteration: ca.Function, data: list[Any], F0: Any, tol: Any, 
     Every iteration after the first is a short-circuiting ``Function.if_else``: once converged the
     remaining ones only pass the solution on. Returns the last solution.
     """
-    names = [f"a{i}" for i in range(len(data))]
-    ins = [ca.SX.sym(n, iteration.sparsity_in(i)) for i, n in enumerate(names)]
-    F = ca.SX.sym("F", iteration.sparsity_in(len(data)))
-    sol = ca.SX.sym("solution", iteration.sparsity_out(0))
-    again = ca.Function("load_again", [*ins, F, sol], iteration(*ins, F))
-    done = ca.Function("load_done", [*ins, F, sol], [sol, F])
+    # both branches take (data..., F, solution): "again" iterates from F, "done" passes both on
+    a = [ca.SX.sym(f"a{i}", iteration.sparsity_in(i)) for i in range(len(data))]
+    a_F = ca.SX.sym("F", iteration.sparsity_in(len(data)))
+    a_sol = ca.SX.sym("solution", iteration.sparsity_out(0))
+    again = ca.Function("load_again", [*a, a_F, a_sol], iteration(*a, a_F))
+    done = ca.Function("load_done", [*a, a_F, a_sol], [a_sol, a_F])
     step = ca.Function.if_else("load_iteration_if", again, done)
     sol, F = iteration(*data, F0)
     for _ in range(max_updates):
