@@ -132,7 +132,7 @@ def instruction_counts(structure) -> dict[str, int]:
     from edsvs_opt.build import _cse
     from edsvs_opt.dynamics import rhs_functions
     from edsvs_opt.integrator import STAGE_OUTPUTS, step_function
-    kin, it, mo = rhs_functions(structure, STAGE_OUTPUTS)
+    kin, it, _, mo = rhs_functions(structure, STAGE_OUTPUTS)
     full = _cse(step_function(dataclasses.replace(structure, load_tolerance_g=0.0)))
     return {"kinematics": kin.n_instructions(), "load_iteration": it.n_instructions(),
             "motion": mo.n_instructions(), "step_max": full.n_instructions()}

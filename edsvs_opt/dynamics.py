@@ -25,7 +25,8 @@ from typing import Any
 import casadi as ca
 
 from .layout import INPUTS, OUTPUTS, STATES, WHEELS, Layout, View
-from .loads import Geometry, consistent_loads, converged_loads, newton_loads, newton_update, wheel_loads
+from .loads import (Geometry, chord_update, consistent_loads, converged_loads, newton_loads, newton_update,
+                    wheel_loads)
 from .model import ModelStructure
 from .ops import EXACT, Exact, Smooth
 from .steering import front_wheel_angles
@@ -40,11 +41,13 @@ KINEMATICS = Layout("kinematics", ("gx_mps2", "gy_mps2", "gz_mps2", "delta_lf_ra
 and slip-angle cosines and sines, the acute slip angles, gravity in tire axes)."""
 
 _WHEEL_FORCES = ("fz_N", "fx_N", "fy_N", "skid_lat", "skid_long", "fx_vehicle_N", "fy_vehicle_N")
+NEWTON_INVERSE = ("load_minv_xx", "load_minv_xy", "load_minv_yx", "load_minv_yy")
 LOAD_SOLUTION = Layout("load solution", tuple(f"{k}_{w}" for w in WHEELS for k in _WHEEL_FORCES)
-                       + ("load_residual_N", "load_fx_N", "load_fy_N"))
+                       + ("load_residual_N", "load_fx_N", "load_fy_N", "load_gx_N", "load_gy_N") + NEWTON_INVERSE)
 """What the load loop hands on: per wheel the load, the tire-axis forces, the skid flags and the
-vehicle-axis forces; the loop's residual ``|G(F) - F|`` (N) and its iterate ``F`` (the force sums the
-loads come from, N)."""
+vehicle-axis forces; the loop's residual ``|G(F) - F|`` (N), its iterate ``F`` (the force sums the
+loads come from, N), ``G(F)`` (the sums of the forces at those loads, N) and the inverse of the
+Newton matrix ``dG/dF - I`` at ``F`` (0 where no Newton iteration computed it)."""
 
 
 def model_ops(structure: ModelStructure, p: View) -> Exact:
@@ -120,8 +123,11 @@ def cold_guess(X: View, P: View, K: View) -> tuple[Any, Any]:
 
 
 def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], residual: Any,
-              iterate: tuple[Any, Any]) -> Any:
-    out: dict[str, Any] = {"load_residual_N": residual, "load_fx_N": iterate[0], "load_fy_N": iterate[1]}
+              iterate: tuple[Any, Any], inverse: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> Any:
+    out: dict[str, Any] = {"load_residual_N": residual, "load_fx_N": iterate[0], "load_fy_N": iterate[1],
+                           "load_gx_N": sum(o[1] for o in per_tire.values()),
+                           "load_gy_N": sum(o[2] for o in per_tire.values())}
+    out |= dict(zip(NEWTON_INVERSE, inverse))
     for w, fz in zip(WHEELS, loads):
         tf, fxv, fyv = per_tire[w]
         out |= {f"fz_N_{w}": fz, f"fx_N_{w}": tf.fx, f"fy_N_{w}": tf.fy, f"skid_lat_{w}": tf.skid_lat,
@@ -134,20 +140,30 @@ def load_newton_iteration(structure: ModelStructure, U: View, P: View, K: View, 
     """The loop's state at the force sums ``F = (fx, fy)`` (a :data:`LOAD_SOLUTION` column: the loads
     from ``F``, the forces at those loads, ``|G(F) - F|``) and the Newton iterate ``F_next``."""
     geo = geometry(P, K)
-    fx_next, fy_next, gx, gy = newton_update(geo, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:],
-                                             fx, fy)
+    fx_next, fy_next, gx, gy, inv = newton_update(
+        geo, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:], fx, fy)
     loads = wheel_loads(geo, fx, fy)
     per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
-    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy)), fx_next, fy_next
+    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy), inv), fx_next, fy_next
 
 
-def load_solution_at(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any) -> Any:
+def load_chord_iteration(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any,
+                         inverse: tuple[Any, ...]) -> tuple[Any, Any, Any]:
+    """As :func:`load_newton_iteration`, but the update uses ``inverse``, the Newton matrix's inverse
+    from a nearby point (:func:`~edsvs_opt.loads.chord_update`): the forces only, no derivatives."""
+    S = LOAD_SOLUTION.view(load_solution_at(structure, U, P, K, fx, fy, inverse))
+    fx_next, fy_next = chord_update(fx, fy, S.load_gx_N, S.load_gy_N, inverse)
+    return LOAD_SOLUTION.pack({f: S[f] for f in LOAD_SOLUTION.fields}), fx_next, fy_next
+
+
+def load_solution_at(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any,
+                     inverse: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> Any:
     """The :data:`LOAD_SOLUTION` at the iterate ``F = (fx, fy)``, without a Newton update."""
     geo = geometry(P, K)
     loads = wheel_loads(geo, fx, fy)
     per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
     gx, gy = sum(o[1] for o in per_tire.values()), sum(o[2] for o in per_tire.values())
-    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy))
+    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy), inverse)
 
 
 def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tuple[Any, Any]:
@@ -233,25 +249,32 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
             geo, forces_at, fx0, fy0, k, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:])
     else:
         loads, per_tire, residual, iterate = consistent_loads(geo, forces_at, fx0, fy0, k)
-    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(_solution(loads, per_tire, residual, iterate)))
-    return xdot, _select(y, outputs)
+    S = LOAD_SOLUTION.view(_solution(loads, per_tire, residual, iterate))
+    xdot, y = motion(structure, X, P, K, S)
+    return xdot, _select(y, outputs, S)
 
 
-def _select(y: Any, outputs: Layout) -> Any:
-    """The ``outputs`` fields of an :data:`OUTPUTS` column."""
-    return y if outputs is OUTPUTS else ca.vertcat(*[y[OUTPUTS.index(f)] for f in outputs.fields])
+def _select(y: Any, outputs: Layout, S: View) -> Any:
+    """The ``outputs`` fields of an :data:`OUTPUTS` column ``y``; a field that is no output is taken
+    from the load solution ``S`` (what a corrector stage's loop starts from)."""
+    if outputs is OUTPUTS:
+        return y
+    return ca.vertcat(*[y[OUTPUTS.index(f)] if f in OUTPUTS else S[f] for f in outputs.fields])
 
 
 @lru_cache(maxsize=None)
-def rhs_functions(structure: ModelStructure, outputs: Layout = OUTPUTS) -> tuple[ca.Function, ca.Function, ca.Function]:
+def rhs_functions(structure: ModelStructure, outputs: Layout = OUTPUTS
+                  ) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function]:
     """The parts of :func:`rhs` as SX Functions, for a load loop that stops when it has converged.
 
     ``kinematics(x, u, p) -> (k, F0)``: the :data:`KINEMATICS` column and the cold start;
     ``load_iteration(k, u, p, F) -> (solution, F_next)``: :func:`load_newton_iteration`;
-    ``motion(x, p, k, solution) -> (xdot, y)``: :func:`motion`, ``y`` in ``outputs`` layout.
+    ``load_chord(k, u, p, F, inverse) -> (solution, F_next)``: :func:`load_chord_iteration`;
+    ``motion(x, p, k, solution) -> (xdot, y)``: :func:`motion`, ``y`` in ``outputs`` layout (fields
+    that are no output come from the solution).
     """
     x, u, p = STATES.sym(), INPUTS.sym(), structure.params().sym()
-    k, sol, F = KINEMATICS.sym(), LOAD_SOLUTION.sym(), ca.SX.sym("F", 2)
+    k, sol, F, inv = KINEMATICS.sym(), LOAD_SOLUTION.sym(), ca.SX.sym("F", 2), ca.SX.sym("inverse", 4)
     X, U, P, K = STATES.view(x), INPUTS.view(u), structure.params().view(p), KINEMATICS.view(k)
     k_expr = kinematics(structure, X, U, P)
     kin = ca.Function("kinematics", [x, u, p], ca.cse([k_expr, ca.vertcat(*cold_guess(X, P, KINEMATICS.view(k_expr)))]),
@@ -259,28 +282,37 @@ def rhs_functions(structure: ModelStructure, outputs: Layout = OUTPUTS) -> tuple
     s, fxn, fyn = load_newton_iteration(structure, U, P, K, F[0], F[1])
     it = ca.Function("load_iteration", [k, u, p, F], ca.cse([s, ca.vertcat(fxn, fyn)]),
                      ["k", "u", "p", "F"], ["solution", "F_next"])
-    xdot, y = motion(structure, X, P, K, LOAD_SOLUTION.view(sol))
-    mo = ca.Function("motion", [x, p, k, sol], ca.cse([xdot, _select(y, outputs)]), ["x", "p", "k", "solution"],
+    s, fxn, fyn = load_chord_iteration(structure, U, P, K, F[0], F[1], tuple(inv[i] for i in range(4)))
+    chord = ca.Function("load_chord", [k, u, p, F, inv], ca.cse([s, ca.vertcat(fxn, fyn)]),
+                        ["k", "u", "p", "F", "inverse"], ["solution", "F_next"])
+    S = LOAD_SOLUTION.view(sol)
+    xdot, y = motion(structure, X, P, K, S)
+    mo = ca.Function("motion", [x, p, k, sol], ca.cse([xdot, _select(y, outputs, S)]), ["x", "p", "k", "solution"],
                      ["xdot", "y"])
-    return kin, it, mo
+    return kin, it, chord, mo
 
 
 def rhs_converged(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any] | None = None,
-                  iterations: int | None = None, outputs: Layout = OUTPUTS) -> tuple[Any, Any]:
+                  iterations: int | None = None, outputs: Layout = OUTPUTS, inverse: Any = None
+                  ) -> tuple[Any, Any]:
     """:func:`rhs` with a load loop that stops at ``structure.load_tolerance_g`` (MX arguments).
 
-    Each iteration after the first runs only while the residual is above the tolerance (a
-    short-circuiting ``Function.if_else``, so a converged stage costs nothing more); at most
-    ``iterations`` (default ``structure.load_iterations``) Newton updates, the same iterates as
-    :func:`rhs`, which it equals wherever the loop has not converged earlier.
+    The first iteration is a Newton iteration, or with ``inverse`` (the Newton matrix's inverse from
+    a nearby point: the corrector stage takes the predictor's) a chord iteration, which needs the
+    forces but not their derivatives. Each further Newton iteration runs only while the residual is
+    above the tolerance (a short-circuiting ``Function.if_else``, so a converged stage costs nothing
+    more), at most ``iterations`` (default ``structure.load_iterations``) of them after a Newton
+    start, one more after a chord start (where the forces jump, at a lock-up, the chord's Jacobian is
+    off and its step gains little).
     """
-    kin, it, mo = rhs_functions(structure, outputs)
+    kin, it, chord, mo = rhs_functions(structure, outputs)
     P = structure.params().view(p)
     k, F0 = kin(x, u, p)
     F = ca.vertcat(*guess) if guess is not None else F0
+    sol, F = it(k, u, p, F) if inverse is None else chord(k, u, p, F, inverse)
     tol = structure.load_tolerance_g * G_MPS2 * P.mass_kg
-    sol = converged_loads(it, [k, u, p], F, tol, LOAD_SOLUTION.index("load_residual_N"),
-                          iterations or structure.load_iterations)
+    sol = converged_loads(it, [k, u, p], sol, F, tol, LOAD_SOLUTION.index("load_residual_N"),
+                          (iterations or structure.load_iterations) + (inverse is not None))
     return mo(x, p, k, sol)
 
 

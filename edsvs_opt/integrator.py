@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import casadi as ca
 
-from .dynamics import rhs, rhs_converged
+from .dynamics import NEWTON_INVERSE, rhs, rhs_converged
 from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, Layout
 from .model import ModelStructure
 from .ops import EXACT
@@ -31,8 +31,9 @@ from .tables import lerp_table
 ORDER = 2
 """Global order of accuracy of Heun's method."""
 
-STAGE_OUTPUTS = Layout("stage output", STEP_OUTPUTS.fields + ("fx_tires_N", "fy_tires_N"))
-"""What one stage hands on: the step's outputs and the tire-force sums that start the corrector's loop."""
+STAGE_OUTPUTS = Layout("stage output", STEP_OUTPUTS.fields + ("fx_tires_N", "fy_tires_N") + NEWTON_INVERSE)
+"""What one stage hands on: the step's outputs, and what the corrector's load loop starts from: the
+predictor's tire-force sums and (with a load tolerance) its Newton matrix's inverse."""
 
 
 def heun(
@@ -59,16 +60,21 @@ def heun(
 
 def model_rhs(structure: ModelStructure, p: Any) -> Callable[[Any, Any, Any], tuple[Any, Any]]:
     """The right-hand side for :func:`heun`: the corrector's load loop starts from the predictor's
-    converged tire-force sums and runs at most ``structure.corrector_iterations`` iterations (with a
-    load tolerance, :func:`~edsvs_opt.dynamics.rhs_converged`, on MX arguments)."""
-    f_rhs = rhs_converged if structure.load_tolerance_g > 0 else rhs
+    converged tire-force sums and runs ``structure.corrector_iterations`` Newton iterations. With a
+    load tolerance (:func:`~edsvs_opt.dynamics.rhs_converged`, on MX arguments) each loop stops once
+    converged, and the corrector's first iteration is a chord iteration with the predictor's Newton
+    matrix."""
+    converged = structure.load_tolerance_g > 0
 
     def f(x: Any, u: Any, y_pred: Any) -> tuple[Any, Any]:
         if y_pred is None:
-            return f_rhs(structure, x, u, p, outputs=STAGE_OUTPUTS)
+            return (rhs_converged if converged else rhs)(structure, x, u, p, outputs=STAGE_OUTPUTS)
         Y = STAGE_OUTPUTS.view(y_pred)
-        return f_rhs(structure, x, u, p, (Y.fx_tires_N, Y.fy_tires_N), structure.corrector_iterations,
-                     outputs=STAGE_OUTPUTS)
+        guess = (Y.fx_tires_N, Y.fy_tires_N)
+        if converged:  # a chord iteration with the predictor's Newton matrix first
+            return rhs_converged(structure, x, u, p, guess, structure.corrector_iterations, STAGE_OUTPUTS,
+                                 ca.vertcat(*[Y[f] for f in NEWTON_INVERSE]))
+        return rhs(structure, x, u, p, guess, structure.corrector_iterations, outputs=STAGE_OUTPUTS)
 
     return f
 

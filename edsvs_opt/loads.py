@@ -75,14 +75,15 @@ def consistent_loads(
 
 def newton_update(
     geo: Geometry, wheel_forces: Callable[[int, Any], tuple[Any, Any]], fx: Any, fy: Any
-) -> tuple[Any, Any, Any, Any]:
+) -> tuple[Any, Any, Any, Any, tuple[Any, Any, Any, Any]]:
     """One Newton iteration of the load loop at the force sums ``F = (fx, fy)`` (N).
 
     With ``G(F) = forces(wheel_loads(F))`` the loop is ``G(F) = F``; the iteration solves the 2x2
     system ``(dG/dF - I) dF = F - G(F)``. ``wheel_forces(i, fz_i)`` gives wheel ``i``'s force in vehicle
     axes from its own load only, so ``dG/dF = sum_i (dF_i/dFz_i) (dFz_i/dF)`` needs one derivative
     direction per wheel (the load map is linear), half the work of differentiating ``G`` directly.
-    Returns ``(fx_next, fy_next, G_x(F), G_y(F))``.
+    Returns ``(fx_next, fy_next, G_x(F), G_y(F), M)`` with ``M`` the inverse of ``dG/dF - I``
+    (row-major), for :func:`chord_update`.
     """
     F = ca.SX.sym("F", 2)
     dload_dF = ca.jacobian(ca.vertcat(*wheel_loads(geo, F[0], F[1])), F)  # 4x2, constant in F
@@ -99,7 +100,15 @@ def newton_update(
     r0, r1 = gx - fx, gy - fy
     a, b, c, d = j[0][0] - 1, j[0][1], j[1][0], j[1][1] - 1
     det = a * d - b * c
-    return fx - (d * r0 - b * r1) / det, fy - (-c * r0 + a * r1) / det, gx, gy
+    inv = (d / det, -b / det, -c / det, a / det)
+    return fx - (d * r0 - b * r1) / det, fy - (-c * r0 + a * r1) / det, gx, gy, inv
+
+
+def chord_update(fx: Any, fy: Any, gx: Any, gy: Any, inv: tuple[Any, Any, Any, Any]) -> tuple[Any, Any]:
+    """A chord (simplified Newton) iteration: the Newton update from ``F`` with ``G(F) = (gx, gy)``,
+    using ``inv``, the inverse of ``dG/dF - I`` from a nearby point (:func:`newton_update`)."""
+    r0, r1 = gx - fx, gy - fy
+    return fx - (inv[0] * r0 + inv[1] * r1), fy - (inv[2] * r0 + inv[3] * r1)
 
 
 def newton_loads(
@@ -120,19 +129,20 @@ def newton_loads(
         raise ValueError(f"load iterations must be >= 1, got {iterations}")
     fx, fy = fx0, fy0
     for _ in range(iterations):
-        fx, fy, _, _ = newton_update(geo, wheel_forces, fx, fy)
+        fx, fy, *_ = newton_update(geo, wheel_forces, fx, fy)
     loads = wheel_loads(geo, fx, fy)
     fx_new, fy_new, payload = forces_at(loads)
     return loads, payload, ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2), (fx, fy)
 
 
-def converged_loads(iteration: ca.Function, data: list[Any], F0: Any, tol: Any, residual_index: int,
-                    max_updates: int) -> Any:
-    """Iterate ``(solution, F_next) = iteration(*data, F)`` from ``F0`` until the solution's residual
-    (row ``residual_index``) is at most ``tol``, with at most ``max_updates`` updates (MX).
+def converged_loads(iteration: ca.Function, data: list[Any], sol: Any, F: Any, tol: Any, residual_index: int,
+                    max_more: int) -> Any:
+    """Continue a load loop whose last solution is ``sol`` and next iterate ``F``:
+    ``(solution, F_next) = iteration(*data, F)`` while the solution's residual (row
+    ``residual_index``) is above ``tol``, at most ``max_more`` times (MX).
 
-    Every iteration after the first is a short-circuiting ``Function.if_else``: once converged the
-    remaining ones only pass the solution on. Returns the last solution.
+    Every iteration is a short-circuiting ``Function.if_else``: once converged the remaining ones
+    only pass the solution on. Returns the last solution.
     """
     # both branches take (data..., F, solution): "again" iterates from F, "done" passes both on
     a = [ca.SX.sym(f"a{i}", iteration.sparsity_in(i)) for i in range(len(data))]
@@ -141,7 +151,6 @@ def converged_loads(iteration: ca.Function, data: list[Any], F0: Any, tol: Any, 
     again = ca.Function("load_again", [*a, a_F, a_sol], iteration(*a, a_F))
     done = ca.Function("load_done", [*a, a_F, a_sol], [a_sol, a_F])
     step = ca.Function.if_else("load_iteration_if", again, done)
-    sol, F = iteration(*data, F0)
-    for _ in range(max_updates):
+    for _ in range(max_more):
         sol, F = step(sol[residual_index] > tol, *data, F, sol)
     return sol

@@ -114,6 +114,7 @@ class Case:
     edr: EdrSpec | None = None
     rest: RestSpec | None = None
     expect_termination: str = "end_time"
+    max_iterations: int | None = None  # IPOPT's limit at the last smoothing stage, where the default is short
 
 
 CASES = (
@@ -166,6 +167,9 @@ CASES = (
                         source="dash camera, 10 Hz, CG, until the car spun out of view"),
         rest=RestSpec(sigma_m=0.3, sigma_heading_deg=5.0),
         expect_termination="at_rest",
+        # loss of control with sparse evidence converges slowly at the last stage (150-300 iterations,
+        # by the starting path): the default 200 is too tight
+        max_iterations=600,
     ),
 )
 
@@ -407,6 +411,8 @@ def generate(case: Case, out_dir: Path, command: str) -> Path:
     }
     if "brake" in case.unknowns or "throttle" in case.unknowns:
         rec["brake_groups"] = case.brake_groups
+    if case.max_iterations is not None:
+        rec["max_iterations"] = case.max_iterations
 
     head = [
         f"# Reconstruction twin '{case.name}': {case.title}.",
