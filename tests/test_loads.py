@@ -155,3 +155,30 @@ def test_one_sweep_returns_loads_of_start_forces():
 def test_iterations_must_be_positive():
     with pytest.raises(ValueError):
         consistent_loads(GEO, linear_forces, 0.0, 0.0, 0)
+
+
+def _quadratic_wheel(i, fz):
+    # a wheel force that is nonlinear in its load (so Newton's matrix depends on the point)
+    return 0.3 * fz - 1e-5 * fz**2 * (i % 2), -0.2 * fz + 2e-5 * fz**2
+
+
+def test_chord_update_with_the_newton_matrix_of_the_same_point_is_the_newton_update():
+    from edsvs_opt.loads import chord_update, newton_update
+    fx, fy = -800.0, 1500.0
+    fxn, fyn, gx, gy, inv = newton_update(GEO, _quadratic_wheel, fx, fy)
+    cx, cy = chord_update(fx, fy, gx, gy, inv)
+    assert float(cx) == pytest.approx(float(fxn), rel=1e-12) and float(cy) == pytest.approx(float(fyn), rel=1e-12)
+
+
+def test_chord_iterations_converge_linearly_with_a_nearby_newton_matrix():
+    # the chord with the Newton matrix from a point 200 N away still contracts (to 1e-9 N in a few
+    # sweeps), more slowly than Newton: it starts the corrector stage, Newton finishes
+    from edsvs_opt.loads import chord_update, newton_update
+    *_, inv = newton_update(GEO, _quadratic_wheel, -600.0, 1300.0)
+    fx, fy, residuals = -800.0, 1500.0, []
+    for _ in range(8):
+        _, _, gx, gy, _ = newton_update(GEO, _quadratic_wheel, fx, fy)
+        residuals.append(math.hypot(float(gx) - fx, float(gy) - fy))
+        fx, fy = (float(v) for v in chord_update(fx, fy, gx, gy, inv))
+    assert residuals[-1] < 1e-9 * residuals[0]
+    assert all(b < 0.2 * a for a, b in zip(residuals, residuals[1:]) if a > 1e-9)
