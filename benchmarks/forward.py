@@ -132,10 +132,10 @@ def instruction_counts(structure) -> dict[str, int]:
     from edsvs_opt.build import _cse
     from edsvs_opt.dynamics import rhs_functions
     from edsvs_opt.integrator import STAGE_OUTPUTS, step_function
-    kin, it, _, mo = rhs_functions(structure, STAGE_OUTPUTS)
+    kin, it, chord, mo = rhs_functions(structure, STAGE_OUTPUTS)
     full = _cse(step_function(dataclasses.replace(structure, load_tolerance_g=0.0)))
     return {"kinematics": kin.n_instructions(), "load_iteration": it.n_instructions(),
-            "motion": mo.n_instructions(), "step_max": full.n_instructions()}
+            "load_chord": chord.n_instructions(), "motion": mo.n_instructions(), "step_max": full.n_instructions()}
 
 
 def _buffer_runner(chunk: ca.Function, x0, U0s, U1s, p, dt):
@@ -235,9 +235,9 @@ def main(argv: list[str] | None = None) -> int:
           f"the rest of simulate (input tables, event search, outputs at the output rows, tire marks) "
           f"{max(warm_s - eval_s, 0) * 1e3:.1f} ms ({max(warm_s - eval_s, 0) / warm_s:.0%})")
     counts = instruction_counts(structure)
-    print(f"  CasADi instructions: kinematics {counts['kinematics']}, load iteration {counts['load_iteration']}, "
-          f"motion {counts['motion']} (each run twice a step, the load iteration until converged); a step with "
-          f"every load iteration: {counts['step_max']}")
+    print(f"  CasADi instructions: kinematics {counts['kinematics']}, Newton load iteration {counts['load_iteration']}, "
+          f"chord load iteration {counts['load_chord']}, motion {counts['motion']} (kinematics and motion twice a "
+          f"step, the chord once, Newton until converged); the fixed-count step: {counts['step_max']}")
 
     # ---------------------------------------------------------------- cold, fresh processes
     with tempfile.TemporaryDirectory(prefix="edsvs_bench_cache_") as cache:
