@@ -44,7 +44,9 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
-from edsvs_opt.build import CFLAGS, CHUNK_STEPS, build  # noqa: E402
+from edsvs_opt.build import CFLAGS, CHUNK_STEPS, _cse, build  # noqa: E402
+from edsvs_opt.dynamics import rhs_functions  # noqa: E402
+from edsvs_opt.integrator import STAGE_OUTPUTS, step_function  # noqa: E402
 from edsvs_opt.simulate import model_structure, problem_params, simulate  # noqa: E402
 from report import finish  # noqa: E402  (benchmarks/report.py, beside this script)
 
@@ -129,9 +131,6 @@ def _compiled_step(step: ca.Function, directory: Path) -> ca.Function | None:
 def instruction_counts(structure) -> dict[str, int]:
     """CasADi instruction counts of the step's parts, and of a step that runs every load iteration
     (the fixed-count SX step: the most an early-stopping step can do)."""
-    from edsvs_opt.build import _cse
-    from edsvs_opt.dynamics import rhs_functions
-    from edsvs_opt.integrator import STAGE_OUTPUTS, step_function
     kin, it, chord, mo = rhs_functions(structure, STAGE_OUTPUTS)
     full = _cse(step_function(dataclasses.replace(structure, load_tolerance_g=0.0)))
     return {"kinematics": kin.n_instructions(), "load_iteration": it.n_instructions(),

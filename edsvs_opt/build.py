@@ -80,7 +80,7 @@ class Built:
     """The Functions of one model structure (compiled where a compiler is available)."""
 
     structure: ModelStructure
-    step: ca.Function  # (x, u0, u1, p, dt) -> (x_next, y), SX, never compiled: for symbolic use
+    step: ca.Function  # (x, u0, u1, p, dt) -> (x_next, y): SX, or MX of SX parts with a load tolerance; never compiled
     sim_chunk: ca.Function  # (x0, U0[n], U1[n], p, dt) -> (X[n], Y[n])
     outputs: ca.Function  # (x, u, p) -> (xdot, y)
     outputs_block: ca.Function  # (X[B], U[B], p, F[B]) -> (Xdot[B], Y[B]): outputs at B points and load iterates

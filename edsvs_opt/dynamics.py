@@ -122,11 +122,13 @@ def cold_guess(X: View, P: View, K: View) -> tuple[Any, Any]:
     return -m * K.gx_mps2, m * (X.u_mps * X.r_radps - K.gy_mps2)
 
 
-def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], residual: Any,
-              iterate: tuple[Any, Any], inverse: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> Any:
-    out: dict[str, Any] = {"load_residual_N": residual, "load_fx_N": iterate[0], "load_fy_N": iterate[1],
-                           "load_gx_N": sum(o[1] for o in per_tire.values()),
-                           "load_gy_N": sum(o[2] for o in per_tire.values())}
+def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any, Any]], iterate: tuple[Any, Any],
+              inverse: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> Any:
+    """The :data:`LOAD_SOLUTION` of loads computed from the force sums ``iterate`` and the tire forces
+    ``per_tire`` at them; the residual is ``|G(F) - F|``."""
+    gx, gy = sum(o[1] for o in per_tire.values()), sum(o[2] for o in per_tire.values())
+    out: dict[str, Any] = {"load_residual_N": ca.sqrt((gx - iterate[0]) ** 2 + (gy - iterate[1]) ** 2),
+                           "load_fx_N": iterate[0], "load_fy_N": iterate[1], "load_gx_N": gx, "load_gy_N": gy}
     out |= dict(zip(NEWTON_INVERSE, inverse))
     for w, fz in zip(WHEELS, loads):
         tf, fxv, fyv = per_tire[w]
@@ -138,32 +140,28 @@ def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any,
 def load_newton_iteration(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any
                           ) -> tuple[Any, Any, Any]:
     """The loop's state at the force sums ``F = (fx, fy)`` (a :data:`LOAD_SOLUTION` column: the loads
-    from ``F``, the forces at those loads, ``|G(F) - F|``) and the Newton iterate ``F_next``."""
-    geo = geometry(P, K)
-    fx_next, fy_next, gx, gy, inv = newton_update(
-        geo, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:], fx, fy)
-    loads = wheel_loads(geo, fx, fy)
-    per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
-    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy), inv), fx_next, fy_next
+    from ``F``, the forces at those loads, ``|G(F) - F|``, the Newton matrix's inverse) and the
+    Newton iterate ``F_next``."""
+    fx_next, fy_next, _, _, inv = newton_update(
+        geometry(P, K), lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:], fx, fy)
+    return load_solution_at(structure, U, P, K, fx, fy, inv), fx_next, fy_next
 
 
 def load_chord_iteration(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any,
                          inverse: tuple[Any, ...]) -> tuple[Any, Any, Any]:
     """As :func:`load_newton_iteration`, but the update uses ``inverse``, the Newton matrix's inverse
     from a nearby point (:func:`~edsvs_opt.loads.chord_update`): the forces only, no derivatives."""
-    S = LOAD_SOLUTION.view(load_solution_at(structure, U, P, K, fx, fy, inverse))
-    fx_next, fy_next = chord_update(fx, fy, S.load_gx_N, S.load_gy_N, inverse)
-    return LOAD_SOLUTION.pack({f: S[f] for f in LOAD_SOLUTION.fields}), fx_next, fy_next
+    sol = load_solution_at(structure, U, P, K, fx, fy, inverse)
+    S = LOAD_SOLUTION.view(sol)
+    return (sol, *chord_update(fx, fy, S.load_gx_N, S.load_gy_N, inverse))
 
 
 def load_solution_at(structure: ModelStructure, U: View, P: View, K: View, fx: Any, fy: Any,
                      inverse: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> Any:
-    """The :data:`LOAD_SOLUTION` at the iterate ``F = (fx, fy)``, without a Newton update."""
-    geo = geometry(P, K)
-    loads = wheel_loads(geo, fx, fy)
+    """The :data:`LOAD_SOLUTION` at the iterate ``F = (fx, fy)``, without an update."""
+    loads = wheel_loads(geometry(P, K), fx, fy)
     per_tire = {w: wheel_forces(structure, U, P, K, w, fz) for w, fz in zip(WHEELS, loads)}
-    gx, gy = sum(o[1] for o in per_tire.values()), sum(o[2] for o in per_tire.values())
-    return _solution(loads, per_tire, ca.sqrt((gx - fx) ** 2 + (gy - fy) ** 2), (fx, fy), inverse)
+    return _solution(loads, per_tire, (fx, fy), inverse)
 
 
 def motion(structure: ModelStructure, X: View, P: View, K: View, S: View) -> tuple[Any, Any]:
@@ -245,11 +243,11 @@ def rhs(structure: ModelStructure, x: Any, u: Any, p: Any, guess: tuple[Any, Any
     fx0, fy0 = guess if guess is not None else cold_guess(X, P, K)
     k = iterations or structure.load_iterations
     if structure.load_solver == "newton":
-        loads, per_tire, residual, iterate = newton_loads(
+        loads, per_tire, _, iterate = newton_loads(
             geo, forces_at, fx0, fy0, k, lambda i, fz: wheel_forces(structure, U, P, K, WHEELS[i], fz)[1:])
     else:
-        loads, per_tire, residual, iterate = consistent_loads(geo, forces_at, fx0, fy0, k)
-    S = LOAD_SOLUTION.view(_solution(loads, per_tire, residual, iterate))
+        loads, per_tire, _, iterate = consistent_loads(geo, forces_at, fx0, fy0, k)
+    S = LOAD_SOLUTION.view(_solution(loads, per_tire, iterate))
     xdot, y = motion(structure, X, P, K, S)
     return xdot, _select(y, outputs, S)
 

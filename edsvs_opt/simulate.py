@@ -96,6 +96,8 @@ def _caller(f: "ca.Function") -> ChunkCaller:
     if hit is None or hit[0] is not f:
         hit = callers[id(f)] = (f, ChunkCaller(f))
     return hit[1]
+
+
 _STEP_COLUMNS = [OUTPUTS.index(f) for f in STEP_OUTPUTS.fields]
 _ITERATE = [STEP_OUTPUTS.index("load_fx_N"), STEP_OUTPUTS.index("load_fy_N")]
 
