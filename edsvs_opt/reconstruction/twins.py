@@ -1,0 +1,337 @@
+"""Random twin cases: known inputs simulated by the exact model, evidence sampled from the motion.
+
+A twin experiment asks whether a reconstruction recovers what made the evidence. :func:`twin_case`
+draws one case of a *family* (a kind of manoeuvre with the evidence that usually comes with it) from a
+seed: a vehicle of the library, a speed of 30 to 80 mph, the input shapes and onset times, the
+evidence rates and noise. The truth is simulated by the exact model at a 1 ms step; the evidence is
+sampled from it with Gaussian noise (EDR speeds also quantised, their sigma the noise and the
+quantisation together). The reconstruction problem names the unknowns a reconstructionist would
+name (not the truth): the initial speed, pose and yaw rate, the steer, and the brake or throttle per
+axle where the family brakes or accelerates; its own initial speed is a wrong prior.
+
+The families (:data:`FAMILIES`):
+
+``lane_change``
+    A one-period sine of steer (a lane change) or a ramp to a steady curve; a video track of the CG or
+    the front bumper at 5 to 30 Hz, 3 to 20 cm, a few frames sometimes missing.
+``straight_braking``
+    All wheels braked to a lock-up of 20 to 100 %, antilock on or off; a track, sometimes EDR speeds
+    and the rest position when the car stops within the horizon.
+``braking_turn``
+    A steady curve, then front and rear brakes to different lock-ups (not locked); a sparse CG track
+    and EDR speeds at 1 or 2 Hz.
+``spin_to_rest``
+    A steer step, then all or only the rear wheels locked: the car yaws and slides to rest; CG
+    survey points at 5 Hz and the rest position, with or without its heading.
+``throttle``
+    Driving force on the driven axle, straight or in a curve; a track, sometimes EDR speeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..controls import DriverInputs, Table
+from ..errors import InputError
+from ..evidence import Channel, EdrSpeed, Evidence, ReconstructionSettings, RestPosition, Track
+from ..layout import WHEELS
+from ..loader import load_vehicle
+from ..problem import InitialState, Problem, SimulationControls
+from ..simulate import simulate
+from ..surface import G_MPS2, Surface
+from ..vehicle import Vehicle
+
+MPH = 0.44704
+KMH = 1 / 3.6
+LIBRARY = Path(__file__).resolve().parents[2] / "problems" / "vehicles"
+VEHICLES = ("bmw_320i", "ford_crown_victoria", "ford_escort", "pickup_dual_rear", "vw_vanagon")
+DRIVEN_AXLE = {"bmw_320i": "rear", "ford_crown_victoria": "rear", "ford_escort": "front",
+               "pickup_dual_rear": "rear", "vw_vanagon": "rear"}
+INTERVAL_S = 0.05
+SUBSTEPS = 5
+TRUTH_STEP_S = 0.001
+TABLE_STEP_S = 0.01
+POSE_UNKNOWNS = ("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate")
+
+
+@dataclass(frozen=True)
+class TwinCase:
+    """One twin case: the reconstruction problem and what made its evidence.
+
+    Attributes
+    ----------
+    family, seed : str, int
+    problem : Problem
+        The reconstruction problem (evidence, unknowns, a wrong prior speed).
+    truth : Problem
+        The simulation that made the evidence (exact model, 1 ms).
+    initial_speed_mps : float
+        The true initial speed, m/s.
+    description : str
+        What was drawn, in words.
+    """
+
+    family: str
+    seed: int
+    problem: Problem
+    truth: Problem
+    initial_speed_mps: float
+    description: str
+
+
+def _vehicle(name: str) -> Vehicle:
+    return load_vehicle(LIBRARY / f"{name}.toml")
+
+
+def _table(t: np.ndarray, f: Callable[[np.ndarray], np.ndarray]) -> Table:
+    v = f(t)
+    keep = np.ones(len(t), bool)  # drop rows that a linear table does not need
+    keep[1:-1] = np.abs(v[2:] - 2 * v[1:-1] + v[:-2]) > 1e-12
+    return Table(tuple(float(x) for x in t[keep]), tuple(float(x) for x in v[keep]))
+
+
+def _ramp(t: np.ndarray, t0: float, width: float) -> np.ndarray:
+    """0 before t0, 1 after t0 + width, a smooth (cosine) ramp between."""
+    s = np.clip((t - t0) / width, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(math.pi * s)
+
+
+def _steer_for(vehicle: Vehicle, speed: float, a_y: float) -> float:
+    """Road-wheel steer (rad) of a steady turn at lateral acceleration ``a_y`` (bicycle model)."""
+    from .guess import understeer_gradient
+
+    L = vehicle.wheelbase_m
+    K = understeer_gradient(Problem("k", vehicle))
+    return (L + K * speed**2 / G_MPS2) * a_y / speed**2
+
+
+def _driver(steer: Table, brake: dict[str, Table] | None = None, throttle: dict[str, Table] | None = None
+            ) -> DriverInputs:
+    return DriverInputs(index="time", steer=steer, brake=brake or {}, throttle=throttle or {},
+                        brake_modes={w: "lockup" for w in WHEELS}, throttle_modes={w: "force" for w in WHEELS})
+
+
+def _known_driver(truth: DriverInputs, unknown: tuple[str, ...]) -> DriverInputs:
+    """The driver tables a reconstruction keeps: the truth's where known, nothing where unknown."""
+    return DriverInputs(index="time", steer=Table.constant() if "steer" in unknown else truth.steer,
+                        brake={} if "brake" in unknown else dict(truth.brake),
+                        throttle={} if "throttle" in unknown else dict(truth.throttle),
+                        brake_modes=truth.brake_modes, throttle_modes=truth.throttle_modes)
+
+
+def _sample(res: Any, t: np.ndarray, name: str) -> np.ndarray:
+    return np.interp(t, res.time_s, res.state(name))
+
+
+def _track(rng: np.random.Generator, res: Any, vehicle: Vehicle, horizon: float, rate_hz: float, sigma: float,
+           point: str, until: float | None = None, missing: int = 0) -> Track:
+    t = np.arange(0.0, (until or horizon) + 1e-9, 1.0 / rate_hz)
+    t = t[t <= horizon + 1e-9]
+    px = vehicle.cg_to_front_axle_m + vehicle.front_overhang_m if point == "front_bumper" else 0.0
+    x, y, psi = (_sample(res, t, f) for f in ("x_m", "y_m", "psi_rad"))
+    xs = x + px * np.cos(psi) + rng.normal(0, sigma, len(t))
+    ys = y + px * np.sin(psi) + rng.normal(0, sigma, len(t))
+    if missing:
+        k0 = int(rng.integers(2, max(3, len(t) - missing - 2)))
+        xs[k0:k0 + missing] = np.nan
+        ys[k0:k0 + missing] = np.nan
+    return Track(t, Channel(xs, sigma, "evidence.track.x"), Channel(ys, sigma, "evidence.track.y"), (px, 0.0))
+
+
+def _edr(rng: np.random.Generator, res: Any, horizon: float, rate_hz: float, noise_kmh: float = 1.0,
+         resolution_kmh: float = 1.0) -> EdrSpeed:
+    t = np.arange(0.0, horizon + 1e-9, 1.0 / rate_hz)
+    speed = np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH
+    reading = np.round((speed + rng.normal(0, noise_kmh, len(t))) / resolution_kmh) * resolution_kmh
+    sigma = math.sqrt(noise_kmh**2 + resolution_kmh**2 / 12) * KMH
+    return EdrSpeed(t, Channel(reading * KMH, sigma, "evidence.edr.speed"))
+
+
+def _rest(rng: np.random.Generator, res: Any, sigma: float, heading: bool, sigma_heading_deg: float = 3.0
+          ) -> RestPosition:
+    x, y, psi = (float(res.state(f)[-1]) for f in ("x_m", "y_m", "psi_rad"))
+    sh = math.radians(sigma_heading_deg)
+    return RestPosition(x + rng.normal(0, sigma), y + rng.normal(0, sigma),
+                        psi + rng.normal(0, sh) if heading else None, sigma, sh)
+
+
+def _horizon(end: float) -> float:
+    """A horizon of whole control intervals covering ``end``."""
+    return round(INTERVAL_S * math.ceil(end / INTERVAL_S - 1e-9), 9)
+
+
+# ------------------------------------------------------------------------------------------- families
+
+def _lane_change(rng: np.random.Generator, veh: Vehicle, speed: float) -> tuple[DriverInputs, float, str]:
+    a_y = rng.uniform(0.15, 0.5) * G_MPS2
+    side = rng.choice([-1.0, 1.0])
+    t0 = rng.uniform(0.3, 1.0)
+    if rng.random() < 0.6:
+        D = rng.uniform(1.5, 3.0)
+        amp = side * _steer_for(veh, speed, a_y) * 1.3
+        t = np.arange(0.0, t0 + D + TABLE_STEP_S, TABLE_STEP_S)
+        steer = _table(t, lambda t: amp * np.sin(2 * math.pi * np.clip((t - t0) / D, 0, 1)))
+        horizon = _horizon(min(t0 + D + rng.uniform(0.3, 1.0), 5.0))
+        words = f"lane change, {math.degrees(amp):+.2f} deg over {D:.2f} s from {t0:.2f} s"
+    else:
+        amp = side * _steer_for(veh, speed, a_y)
+        w = rng.uniform(0.4, 1.0)
+        t = np.arange(0.0, t0 + w + TABLE_STEP_S, TABLE_STEP_S)
+        steer = _table(t, lambda t: amp * _ramp(t, t0, w))
+        horizon = _horizon(rng.uniform(3.0, 4.5))
+        words = f"curve, steer to {math.degrees(amp):+.2f} deg in {w:.2f} s from {t0:.2f} s"
+    return _driver(steer), horizon, words
+
+
+def _brake_tables(levels: dict[str, float], t0: float, width: float) -> dict[str, Table]:
+    t = np.arange(0.0, t0 + width + TABLE_STEP_S, TABLE_STEP_S)
+    return {w: _table(t, lambda t, b=b: np.minimum(b * _ramp(t, t0, width), 1.0)) for w, b in levels.items()}
+
+
+def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float
+               ) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
+    """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description."""
+    sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
+
+    def stop_time(driver: DriverInputs, vehicle: Vehicle) -> float | None:
+        res = simulate(Problem("stop", vehicle, Surface(), InitialState(speed_mps=speed), driver, sim))
+        return float(res.time_s[-1]) if res.termination == "at_rest" else None
+
+    if family == "lane_change":
+        driver, horizon, words = _lane_change(rng, veh, speed)
+        return driver, horizon, veh, (), words
+    if family == "straight_braking":
+        b = rng.uniform(0.2, 1.0)
+        antilock = rng.random() < 0.5
+        if antilock:
+            veh = veh.with_overrides(tires=type(veh.tires)(**{w: replace(veh.tires[w], antilock=1.0) for w in WHEELS}))
+        t0, width = rng.uniform(0.3, 1.0), rng.uniform(0.15, 0.3)
+        driver = _driver(Table.constant(), _brake_tables({w: b for w in WHEELS}, t0, width))
+        stop = stop_time(driver, veh)
+        horizon = _horizon(min(stop + 0.1, 5.0) if stop is not None else 5.0)
+        return driver, horizon, veh, ("brake",), (f"braking to {100 * b:.0f} % lock-up from {t0:.2f} s, antilock "
+                                                  f"{'on' if antilock else 'off'}")
+    if family == "braking_turn":
+        a_y = rng.uniform(0.1, 0.3) * G_MPS2
+        amp = rng.choice([-1.0, 1.0]) * _steer_for(veh, speed, a_y)
+        ts, ws = rng.uniform(0.0, 0.3), rng.uniform(0.3, 0.6)
+        t = np.arange(0.0, ts + ws + TABLE_STEP_S, TABLE_STEP_S)
+        steer = _table(t, lambda t: amp * _ramp(t, ts, ws))
+        bf, br = rng.uniform(0.3, 0.75), rng.uniform(0.2, 0.6)
+        t0, width = rng.uniform(0.5, 1.2), rng.uniform(0.15, 0.3)
+        driver = _driver(steer, _brake_tables({"lf": bf, "rf": bf, "lr": br, "rr": br}, t0, width))
+        return driver, _horizon(rng.uniform(3.0, 4.0)), veh, ("brake",), (
+            f"curve at {a_y / G_MPS2:.2f} g ({math.degrees(amp):+.2f} deg), brakes {100 * bf:.0f} % front / "
+            f"{100 * br:.0f} % rear from {t0:.2f} s")
+    if family == "spin_to_rest":
+        amp = rng.choice([-1.0, 1.0]) * math.radians(rng.uniform(4.0, 10.0))
+        ts, ws = rng.uniform(0.2, 0.5), rng.uniform(0.15, 0.3)
+        t = np.arange(0.0, ts + ws + TABLE_STEP_S, TABLE_STEP_S)
+        steer = _table(t, lambda t: amp * _ramp(t, ts, ws))
+        rear_only = rng.random() < 0.5
+        t0 = ts + rng.uniform(0.1, 0.4)
+        wheels = ("lr", "rr") if rear_only else WHEELS
+        driver = _driver(steer, _brake_tables({w: 1.0 for w in wheels}, t0, 0.05))
+        stop = stop_time(driver, veh)
+        horizon = _horizon((stop if stop is not None else 8.0) + 0.05)
+        return driver, horizon, veh, ("brake",), (f"steer step {math.degrees(amp):+.1f} deg at {ts:.2f} s, "
+                                                  f"{'rear' if rear_only else 'all'} wheels locked from {t0:.2f} s")
+    # throttle
+    axle = ("lf", "rf") if DRIVEN_AXLE[vname] == "front" else ("lr", "rr")
+    force = veh.mass_kg * rng.uniform(0.08, 0.25) * G_MPS2 / 2
+    t0, width = rng.uniform(0.3, 1.0), rng.uniform(0.3, 0.6)
+    t = np.arange(0.0, t0 + width + TABLE_STEP_S, TABLE_STEP_S)
+    throttle = {w: _table(t, lambda t: force * _ramp(t, t0, width)) for w in axle}
+    curve = rng.random() < 0.5
+    amp = rng.choice([-1.0, 1.0]) * _steer_for(veh, speed, rng.uniform(0.1, 0.3) * G_MPS2) if curve else 0.0
+    steer = _table(t, lambda t: amp * _ramp(t, 0.1, 0.5)) if curve else Table.constant()
+    return _driver(steer, throttle=throttle), _horizon(rng.uniform(3.0, 4.5)), veh, ("throttle",), (
+        f"{DRIVEN_AXLE[vname]}-axle drive force {2 * force:.0f} N from {t0:.2f} s{', in a curve' if curve else ''}")
+
+
+def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float) -> Evidence:
+    track = edr = rest = None
+    if family == "lane_change":
+        track = _track(rng, res, veh, horizon, float(rng.choice([5.0, 10.0, 15.0, 30.0])), rng.uniform(0.03, 0.2),
+                       str(rng.choice(["cg", "front_bumper"])), missing=int(rng.choice([0, 0, 3])))
+    elif family == "straight_braking":
+        track = _track(rng, res, veh, horizon, float(rng.choice([5.0, 10.0, 30.0])), rng.uniform(0.03, 0.2), "cg")
+        if rng.random() < 0.5:
+            edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
+        if res.termination == "at_rest":
+            rest = _rest(rng, res, 0.1, heading=False)
+    elif family == "braking_turn":
+        track = _track(rng, res, veh, horizon, float(rng.choice([5.0, 10.0])), rng.uniform(0.05, 0.15), "cg")
+        edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
+    elif family == "spin_to_rest":
+        track = _track(rng, res, veh, horizon, 5.0, rng.uniform(0.05, 0.2), "cg")
+        rest = _rest(rng, res, rng.uniform(0.1, 0.3), heading=rng.random() < 0.5)
+    else:
+        track = _track(rng, res, veh, horizon, float(rng.choice([10.0, 15.0, 30.0])), rng.uniform(0.03, 0.15), "cg")
+        if rng.random() < 0.5:
+            edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
+    return Evidence(track=track, edr=edr, rest=rest)
+
+
+def make_case(family: str, seed: int) -> TwinCase:
+    """The twin case number ``seed`` of ``family`` (deterministic: the same seed gives the same case).
+
+    A draw whose truth lifts a wheel (outside the yaw-plane model) is drawn again from the same stream.
+    """
+    if family not in FAMILIES:
+        raise InputError(f"twin family {family!r}: expected one of {', '.join(FAMILIES)}", field="family")
+    rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
+    for _ in range(50):
+        vname = str(rng.choice(VEHICLES))
+        speed = rng.uniform(30.0, 60.0 if family == "throttle" else 80.0) * MPH
+        driver, horizon, veh, extra, words = _manoeuvre(family, rng, _vehicle(vname), vname, speed)
+        truth = Problem(f"{family} {seed} (truth)", veh, Surface(), InitialState(speed_mps=speed), driver,
+                        SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S,
+                                           end_time_s=horizon))
+        res = simulate(truth)
+        if res.termination in ("end_time", "at_rest"):
+            break
+    else:
+        raise RuntimeError(f"twin {family} {seed}: no draw of 50 stayed on its wheels")
+    evidence = _evidence(family, rng, res, veh, horizon)
+    unknowns = POSE_UNKNOWNS + ("steer",) + extra
+    prior = InitialState(speed_mps=max(speed + rng.uniform(-10.0, 10.0) * MPH, 5.0))
+    settings = ReconstructionSettings(unknowns=unknowns, horizon_s=horizon,
+                                      intervals=int(round(horizon / INTERVAL_S)), substeps=SUBSTEPS)
+    dt = INTERVAL_S / SUBSTEPS
+    problem = Problem(f"twin {family} {seed}", veh, truth.surface, prior, _known_driver(truth.driver, unknowns),
+                      SimulationControls(timestep_s=dt, output_interval_s=dt, end_time_s=horizon),
+                      evidence=evidence, reconstruction=settings)
+    tr, edr, rest = evidence.track, evidence.edr, evidence.rest
+    parts = [f"track {len(tr.time_s)} samples at {1 / np.median(np.diff(tr.time_s)):.0f} Hz, "
+             f"{100 * tr.x.sigma:.0f} cm" if tr else "", f"EDR {len(edr.time_s)} speeds" if edr else "",
+             ("rest position" + (" and heading" if rest.heading_rad is not None else "")) if rest else ""]
+    return TwinCase(family, int(seed), problem, truth, speed,
+                    f"{vname} at {speed / MPH:.1f} mph: {words}, {res.termination} at {res.time_s[-1]:.2f} s; "
+                    f"evidence: {', '.join(p for p in parts if p)}")
+
+
+FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle")
+
+
+def score(case: TwinCase, rec: Any) -> dict[str, Any]:
+    """How a reconstruction of ``case`` did: solved, initial speed against the truth, its interval.
+
+    ``z`` is ``(estimate - truth) / sd`` with ``sd`` the half-width of the 95 % interval over 1.96; an
+    honest interval gives z of unit standard deviation and covers the truth 95 % of the time.
+    """
+    from .uncertainty import Z95
+
+    ci = rec.initial_speed_ci95_mps if rec.success else None
+    est, truth = float(rec.initial_speed_mps), case.initial_speed_mps
+    sd = (ci[1] - ci[0]) / (2 * Z95) if ci else math.nan
+    return {"family": case.family, "seed": case.seed, "solved": bool(rec.success), "truth_mps": truth,
+            "estimate_mps": est, "sd_mps": sd, "z": (est - truth) / sd if ci and sd > 0 else math.nan,
+            "covered": bool(ci and ci[0] <= truth <= ci[1]), "iterations": rec.iterations,
+            "solve_s": rec.solve_time_s, "build_s": rec.build_time_s, "status": rec.stages[-1]["status"],
+            "replay_m": rec.replay_max_deviation_m() if rec.replay is not None else math.nan}
