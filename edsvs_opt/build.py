@@ -93,14 +93,23 @@ def _compiler() -> str | None:
     return cc if shutil.which(cc) else None
 
 
+MODEL_SOURCES = ("build.py", "dynamics.py", "integrator.py", "layout.py", "loads.py", "model.py", "ops.py",
+                 "steering.py", "surface.py", "tables.py", "tire.py", "vehicle.py", "reconstruction/interval.py",
+                 "reconstruction/hessian.py")
+"""The modules whose code decides what is generated (the physics, its layouts and the generated
+Functions): a change to any of them makes new cache keys. Loaders, writers and solvers are left out,
+so that editing them does not recompile the model."""
+
+
 @lru_cache(maxsize=1)
 def source_hash() -> str:
-    """Hash of the package's own source: any change to the physics makes new cache keys."""
+    """Hash of the package's model sources (:data:`MODEL_SOURCES`)."""
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent
-    for f in sorted(root.rglob("*.py")):
-        h.update(f.relative_to(root).as_posix().encode())
-        h.update(f.read_bytes())
+    for name in MODEL_SOURCES:
+        f = root / name
+        h.update(name.encode())
+        h.update(f.read_bytes() if f.exists() else b"")
     return h.hexdigest()
 
 

@@ -27,6 +27,11 @@ UNKNOWNS = (
 )
 """Names a reconstruction may solve for; anything not named stays at its problem-file value."""
 
+HESSIANS = ("exact", "gauss-newton")
+"""IPOPT's Hessian of the Lagrangian: exact (the evidence's and the shooting intervals' curvature), or
+Gauss-Newton ``J^T J`` of the evidence alone (cheaper per iteration; cycles where the multipliers'
+curvature matters)."""
+
 BRAKE_GROUPS = ("all", "axle", "wheel")
 """How brake (and throttle) unknowns are shared among wheels: one profile, one per axle, one per wheel."""
 
@@ -206,6 +211,8 @@ class ReconstructionSettings:
     max_iterations, stage_max_iterations : int
         IPOPT iteration limits of the last smoothing stage and of each stage before it (which only
         warm-starts the last; at most ``max_iterations``).
+    hessian : {'exact', 'gauss-newton'}
+        IPOPT's Hessian of the Lagrangian (see :data:`HESSIANS`).
     """
 
     unknowns: tuple[str, ...]
@@ -221,6 +228,7 @@ class ReconstructionSettings:
     stage_max_iterations: int = 200
     load_iterations: int = 2
     tolerance: float = 1e-7
+    hessian: str = "exact"
 
     def __post_init__(self) -> None:
         bad = [u for u in self.unknowns if u not in UNKNOWNS]
@@ -245,6 +253,9 @@ class ReconstructionSettings:
         if self.controls not in ("linear", "constant"):
             raise InputError(f"reconstruction.controls = {self.controls!r}: expected 'linear' or 'constant'",
                              field="reconstruction.controls")
+        if self.hessian not in HESSIANS:
+            raise InputError(f"reconstruction.hessian = {self.hessian!r}: expected one of {', '.join(HESSIANS)}",
+                             field="reconstruction.hessian")
         if self.brake_groups not in BRAKE_GROUPS:
             raise InputError(f"reconstruction.brake_groups = {self.brake_groups!r}: expected one of "
                              f"{', '.join(BRAKE_GROUPS)}", field="reconstruction.brake_groups")

@@ -60,6 +60,7 @@ class IntervalLayout:
         return [j / M if self.linear else float(j == M) for j in range(M + 1)]
 
 
+@lru_cache(maxsize=None)
 def substep_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
     """``sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1) -> (x_next, z)`` and
     ``sub_sens(x, S, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1) -> (x_next, S_next, z, S_z)``."""
@@ -136,11 +137,20 @@ def interval_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
     return phi, jac
 
 
+HESSIAN_CFLAGS = ("-O1", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+"""The Hessian's sub-step code is about 25 times the step's: gcc's -O1 compiles it in half the time of
+-O2 and it runs once per IPOPT iteration, not once per trial point."""
+
+
 @lru_cache(maxsize=None)
-def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Function, bool]:
-    """The interval Function with its decision Jacobian, compiled and cached on disk when possible
-    (a cache hit builds nothing symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
+def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Function, ca.Function, bool]:
+    """The interval Function with its decision Jacobian, and the Hessian of its Lagrangian terms
+    (:mod:`.hessian`), compiled and cached on disk when possible (a cache hit builds nothing
+    symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
+    from .hessian import hessian_function
+
     if not compile:
-        return interval_functions(lay)[0], False
+        return interval_functions(lay)[0], hessian_function(lay), False
     funcs, lib = compiled(f"phi_{lay.key}", ["phi", "jac_phi"], lambda: list(interval_functions(lay)))
-    return funcs[0], lib is not None
+    (hess,), hlib = compiled(f"hess_{lay.key}", ["hess_phi"], lambda: [hessian_function(lay)], HESSIAN_CFLAGS)
+    return funcs[0], hess, lib is not None and hlib is not None

@@ -111,7 +111,7 @@ class Transcription:
         self.nc_nodes = self.N + 1
         lay = IntervalLayout(self.structure, self.M, nc, tuple(map(tuple, control_map(self.profiles))), self.linear,
                              self.theta)
-        self.phi, self.phi_compiled = compiled_interval(lay, self.compile)
+        self.phi, self.hess_phi, self.phi_compiled = compiled_interval(lay, self.compile)
         self._build()
         self.build_time_s = time.perf_counter() - t0
 
@@ -264,8 +264,28 @@ class Transcription:
         nlp = {"x": ws, "p": params, "f": f, "g": g}
         J = ca.jacobian(r, ws)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
-        hess = ca.Function("nlp_hess_l", [ws, params, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(J.T, J))],
-                           ["x", "p", "lam_f", "lam_g"], ["hess"])
+        if rec.hessian == "exact":
+            # the objective and the small constraints by CasADi's AD, the intervals by hess_phi
+            k_init = self.n_gap
+            k_slip = self.n_gap + self.n_init + self.n_path
+            L_rest = lam_f * f + ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + \
+                ca.dot(lam_g[k_slip:], g_slip)
+            H_rest = ca.hessian(L_rest, ws)[0]
+            lam_end = ca.reshape(lam_g[:self.n_gap], NX, N) / sx[:, 1:]
+            k_path = self.n_gap + self.n_init
+            mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
+            mu.append(ca.reshape(lam_g[k_path + 4 * N * M:k_path + 6 * N * M], 2, N * M) if self.sloped
+                      else ca.MX(2, N * M))
+            blocks = self.hess_phi.map(N)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end, ca.vertcat(*mu))
+            nd = NX + 2 * nc + len(self.theta)
+            P = self._decision_selection(nd)
+            BD = ca.diagcat(*[blocks[:, k * nd:(k + 1) * nd] for k in range(N)])
+            D = ca.diag(scale)
+            H = H_rest + ca.mtimes([D, P.T, BD, P, D])
+        else:
+            H = lam_f * ca.mtimes(J.T, J)
+        hess = ca.Function("nlp_hess_l", [ws, params, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
+                           ["hess"])
         self.opts = {"hess_lag": hess, "error_on_fail": False, "print_time": False,
                      "ipopt": {"print_level": 0, "sb": "yes", "max_iter": rec.max_iterations, "tol": rec.tolerance,
                                "mu_strategy": "adaptive", "nlp_scaling_method": "none",
@@ -279,6 +299,18 @@ class Transcription:
         self.f_res = ca.Function("residuals", [ws, params], [r_ev, r_reg, r])
         self.f_jac = ca.Function("residual_jacobian", [ws, params], [J, ca.jacobian(g, ws), g])
         self.f_traj = ca.Function("trajectory", [ws, params], [S, gaps, Z_sub])
+
+    def _decision_selection(self, nd: int) -> ca.DM:
+        """Sparse 0/1 matrix (N nd x n_w): row ``k nd + a`` picks entry ``a`` of interval k's decision
+        inputs ``d_k = (X[:, k], C[:, k], C[:, k+1], theta)`` from ``w``."""
+        nc, rows, cols = len(self.profiles), [], []
+        for k in range(self.N):
+            idx = [k * NX + i for i in range(NX)]
+            idx += [self.n_x + k * nc + j for j in range(nc)] + [self.n_x + (k + 1) * nc + j for j in range(nc)]
+            idx += [self.n_x + self.n_c + t for t in range(len(self.theta))]
+            rows += [k * nd + a for a in range(nd)]
+            cols += idx
+        return ca.DM(ca.Sparsity.triplet(self.N * nd, self.n_w, rows, cols), 1.0)
 
     def solver(self, print_level: int = 0, max_iterations: int | None = None) -> Any:
         """The IPOPT solver (built once per print level and iteration limit; default the settings')."""

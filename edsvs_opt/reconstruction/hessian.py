@@ -1,0 +1,79 @@
+"""The exact Hessian of a shooting interval's Lagrangian terms, by the second-order adjoint chain.
+
+Gauss-Newton (``J^T J`` of the evidence alone) leaves out the curvature that the multipliers of
+the shooting gaps carry, ``sum lambda_k^T d^2 Phi_k / dd^2``. On problems whose evidence pins some
+direction only weakly (an initial yaw-rate transient seen through a position track, a brake level
+near a kink of the rolloff table) that curvature dominates, and Gauss-Newton iterates cycle with full
+steps. Here it is computed exactly, interval by interval, without differentiating the compiled chain:
+
+for the interval ``x_{j+1} = f_j(x_j, q)``, ``j = 0..M-1`` (``q = (c0, c1, theta)``) with multipliers
+``lam`` on ``x_M`` and ``mu_j`` on the path outputs ``z_j(x_j, q)``, the Lagrangian term
+``lam^T x_M + sum_j mu_j^T z_j`` has the Hessian with respect to ``d = (x_0, q)``::
+
+    H = sum_j A_j^T  d^2/dv^2 [ lbar_{j+1}^T f_j + mu_j^T z_j ]  A_j,      v = (x_j, q),
+    lbar_M = lam,   lbar_j = (d f_j / d x)^T lbar_{j+1} + (d z_j / d x)^T mu_j,
+
+with ``A_j = [S_j; 0 I]`` and ``S_j = dx_j/dd`` the forward sensitivities. The one sub-step Function
+``sub_hess`` gives both the adjoint ``lbar_j`` and the sub-step Hessian; ``hess_phi`` chains ``M`` of
+them after a forward pass of ``sub_sens``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..layout import INPUTS
+from .interval import NX, IntervalLayout, PATH_OUTPUTS, substep_functions
+
+
+def substep_hessian(lay: IntervalLayout) -> ca.Function:
+    """``sub_hess(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu) -> (lam_x, H)``: the adjoint
+    ``d(lam^T x_next + mu^T z)/dx`` and the Hessian of that scalar in ``v = (x, c0, c1, theta)``."""
+    sub, _ = substep_functions(lay)
+    nc, nth = lay.n_controls, len(lay.theta)
+    x = ca.SX.sym("x", NX)
+    c0, c1, theta = ca.SX.sym("c0", nc), ca.SX.sym("c1", nc), ca.SX.sym("theta", nth)
+    uf0, uf1 = ca.SX.sym("uf0", len(INPUTS)), ca.SX.sym("uf1", len(INPUTS))
+    pfix, dt, s0, s1 = ca.SX.sym("pfix", sub.numel_in(6)), ca.SX.sym("dt"), ca.SX.sym("s0"), ca.SX.sym("s1")
+    lam, mu = ca.SX.sym("lam", NX), ca.SX.sym("mu", len(PATH_OUTPUTS))
+    xn, z = sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1)
+    L = ca.dot(lam, xn) + ca.dot(mu, z)
+    v = ca.vertcat(x, c0, c1, theta)
+    H, grad = ca.hessian(L, v)
+    return ca.Function("sub_hess", [x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu],
+                       ca.cse([grad[:NX], H]),
+                       ["x", "c0", "c1", "theta", "uf0", "uf1", "pfix", "dt", "s0", "s1", "lam", "mu"],
+                       ["lam_x", "H"])
+
+
+def hessian_function(lay: IntervalLayout) -> ca.Function:
+    """``hess_phi(x, c0, c1, theta, ufix, pfix, h, lam, mu) -> H``: the Hessian (``n_decision`` square)
+    of ``lam^T x_end + sum_j mu[:, j]^T Z_sub[:, j]`` with respect to ``d = (x, c0, c1, theta)``."""
+    M, nd = lay.substeps, lay.n_decision
+    nq = nd - NX
+    sub, sub_sens = substep_functions(lay)
+    sub_hess = substep_hessian(lay)
+    x = ca.MX.sym("x", NX)
+    c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
+    ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
+    pfix, h = ca.MX.sym("pfix", sub.numel_in(6)), ca.MX.sym("h")
+    lam, mu = ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M)
+    s, dt = lay.fractions(), h / M
+    # forward: the states and their sensitivities at every sub-step start
+    Sk = ca.MX(ca.horzcat(ca.DM.eye(NX), ca.DM(NX, nq)))
+    xk, xs, Ss = x, [], []
+    for j in range(M):
+        xs.append(xk)
+        Ss.append(Sk)
+        xk, Sk, _, _ = sub_sens(xk, Sk, c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1])
+    # backward: adjoints and the sub-step Hessians, mapped onto d
+    E = ca.MX(ca.horzcat(ca.DM(nq, NX), ca.DM.eye(nq)))
+    lbar, H = lam, ca.MX(nd, nd)
+    for j in reversed(range(M)):
+        lbar_j, Hj = sub_hess(xs[j], c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1], lbar,
+                              mu[:, j])
+        A = ca.vertcat(Ss[j], E)
+        H = H + ca.mtimes([A.T, Hj, A])
+        lbar = lbar_j
+    return ca.Function("hess_phi", [x, c0, c1, theta, ufix, pfix, h, lam, mu], [H],
+                       ["x", "c0", "c1", "theta", "ufix", "pfix", "h", "lam", "mu"], ["H"])
