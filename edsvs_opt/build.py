@@ -15,6 +15,7 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -113,45 +114,75 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
-def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], cflags: tuple[str, ...] = CFLAGS
-             ) -> tuple[list[ca.Function], Path | None]:
-    """Functions ``names`` from the on-disk cache, or built by ``make()``, compiled and cached.
+def _library_path(tag: str, cc: str, cflags: tuple[str, ...]) -> Path:
+    key_text = "\n".join([source_hash(), tag, cc, " ".join(cflags), platform.machine(), platform.system(),
+                          ca.__version__])
+    key = hashlib.sha256(key_text.encode()).hexdigest()[:20]
+    return cache_dir() / f"edsvs_{tag}_{key}.so"
 
-    The cache key hashes the package source, the tag (the model's structure), the compiler command,
-    the platform and the CasADi version, so a cache hit needs no symbolic build at all. Without a
-    compiler, or when compiling fails, the Functions are returned uncompiled with a warning.
+
+def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Function]], tuple[str, ...]]]
+                  ) -> list[tuple[list[ca.Function], Path | None]]:
+    """:func:`compiled` for several libraries: the missing ones are generated one after the other,
+    then compiled side by side (one gcc process each), then loaded.
+
+    ``specs`` holds ``(tag, names, make, cflags)`` per library; the result ``(functions, library)`` per
+    spec, in order.
     """
     cc = _compiler()
     if cc is None:
         warnings.warn("no C compiler found: running the model through CasADi's virtual machine (slower)")
-        return make(), None
-    key_text = "\n".join([source_hash(), tag, cc, " ".join(cflags), platform.machine(), platform.system(),
-                          ca.__version__])
-    key = hashlib.sha256(key_text.encode()).hexdigest()[:20]
-    directory = cache_dir()
-    lib = directory / f"edsvs_{tag}_{key}.so"
-    if not lib.exists():
-        functions = make()
-        directory.mkdir(parents=True, exist_ok=True)
-        # a private build folder: the C file's name must be a valid CasADi name (a random temporary
-        # file name can hold '__', which CasADi refuses), and nothing half-written is ever at ``lib``
-        work = Path(tempfile.mkdtemp(prefix=".build-", dir=directory))
-        try:
+        return [(make(), None) for _, _, make, _ in specs]
+    libs = [_library_path(tag, cc, cflags) for tag, _, _, cflags in specs]
+    todo = [i for i, lib in enumerate(libs) if not lib.exists()]
+    made: dict[int, list[ca.Function]] = {}
+    works: dict[int, Path] = {}
+    try:
+        for i in todo:
+            made[i] = specs[i][2]()
+            libs[i].parent.mkdir(parents=True, exist_ok=True)
+            # a private build folder: the C file's name must be a valid CasADi name (a random temporary
+            # file name can hold '__', which CasADi refuses), and nothing half-written is ever at ``lib``
+            works[i] = Path(tempfile.mkdtemp(prefix=".build-", dir=libs[i].parent))
             gen = ca.CodeGenerator("edsvs_model.c", {"with_header": False})
-            for f in functions:
+            for f in made[i]:
                 gen.add(f)
-            gen.generate(str(work) + os.sep)
-            _inline_min_max(work / "edsvs_model.c")
-            tmp_so = work / "edsvs_model.so"
-            subprocess.run([cc, *cflags, str(work / "edsvs_model.c"), "-o", str(tmp_so), "-lm"], check=True,
-                           capture_output=True, text=True)
-            os.replace(tmp_so, lib)  # atomic: another process sees the whole library or none
-        except subprocess.CalledProcessError as exc:  # a broken toolchain must not stop a simulation
-            warnings.warn(f"compiling the model failed ({exc.stderr.strip()[:200]}); using CasADi's VM")
-            return functions, None
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-    return [ca.external(n, str(lib)) for n in names], lib
+            gen.generate(str(works[i]) + os.sep)
+            _inline_min_max(works[i] / "edsvs_model.c")
+
+        def cc_one(i: int) -> str | None:
+            w = works[i]
+            r = subprocess.run([cc, *specs[i][3], str(w / "edsvs_model.c"), "-o", str(w / "edsvs_model.so"), "-lm"],
+                               capture_output=True, text=True)
+            if r.returncode:
+                return r.stderr.strip()[:200] or f"{cc} exited with status {r.returncode}"
+            os.replace(w / "edsvs_model.so", libs[i])  # atomic: another process sees the whole library or none
+            return None
+
+        with ThreadPoolExecutor(max(1, len(todo))) as pool:
+            errors = dict(zip(todo, pool.map(cc_one, todo)))
+    finally:
+        for w in works.values():
+            shutil.rmtree(w, ignore_errors=True)
+    out = []
+    for i, (tag, names, make, _) in enumerate(specs):
+        if errors.get(i) is not None:  # a broken toolchain must not stop a simulation
+            warnings.warn(f"compiling the model failed ({errors[i]}); using CasADi's VM")
+            out.append((made[i], None))
+        else:
+            out.append(([ca.external(n, str(libs[i])) for n in names], libs[i]))
+    return out
+
+
+def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], cflags: tuple[str, ...] = CFLAGS
+             ) -> tuple[list[ca.Function], Path | None]:
+    """Functions ``names`` from the on-disk cache, or built by ``make()``, compiled and cached.
+
+    The cache key hashes the model sources, the tag (the model's structure), the compiler command,
+    the platform and the CasADi version, so a cache hit needs no symbolic build at all. Without a
+    compiler, or when compiling fails, the Functions are returned uncompiled with a warning.
+    """
+    return compiled_many([(tag, names, make, cflags)])[0]
 
 
 @lru_cache(maxsize=None)

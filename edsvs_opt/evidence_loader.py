@@ -40,7 +40,7 @@ import numpy as np
 
 from .controls import DriverInputs
 from .errors import InputError
-from .evidence import BRAKE_GROUPS, UNKNOWNS, Channel, EdrSpeed, Evidence, ReconstructionSettings, RestPosition, Track
+from .evidence import BRAKE_GROUPS, HESSIANS, UNKNOWNS, Channel, EdrSpeed, Evidence, ReconstructionSettings, RestPosition, Track
 from .units import check_unit, to_si
 
 if TYPE_CHECKING:  # for annotations only: the loader imports this module
@@ -183,6 +183,7 @@ def _reconstruction(sec: Section, simulation_end_time: float,
         substeps=_integer(sec, "substeps", 5, 1, 100),
         controls=sec.text("controls", "linear", ("linear", "constant")),
         brake_groups=sec.text("brake_groups", "axle", BRAKE_GROUPS),
+        hessian=sec.text("hessian", "exact", HESSIANS),
         smoothing=tuple(float(e) for e in smoothing),
         max_iterations=_integer(sec, "max_iterations", 200, 1, 100000),
         stage_max_iterations=_integer(sec, "stage_max_iterations", 200, 1, 100000),

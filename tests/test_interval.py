@@ -1,4 +1,5 @@
-"""The shooting interval: the compiled chain of sub-step sensitivities equals CasADi's own AD."""
+"""The shooting interval: the compiled chains of sub-step sensitivities and of the Lagrangian's second-order
+adjoint equal CasADi's own AD of the uncompiled chain (and central differences of its Jacobian)."""
 
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
     tx = Transcription(pr, compile=False)
     lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), linear,
                          tx.theta)
-    phi_c, compiled = compiled_interval(lay, True)
-    phi_u, _ = compiled_interval(lay, False)
+    phi_c, _, compiled = compiled_interval(lay, True)
+    phi_u, _, _ = compiled_interval(lay, False)
     if not compiled:
         pytest.skip("no C compiler")
     p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
@@ -46,3 +47,37 @@ def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(b).max(initial=0)))
         checked += a.size
     assert checked > 0
+
+
+def test_compiled_lagrangian_hessian_matches_ad_and_differences():
+    pr = edsvs_opt.load_problem(PROBLEM)
+    tx = Transcription(pr, compile=False)
+    lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), True,
+                         tx.theta)
+    _, hess_c, compiled = compiled_interval(lay, True)
+    phi_u, _, _ = compiled_interval(lay, False)
+    if not compiled:
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(3)
+    p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
+    M, nc = tx.M, lay.n_controls
+    ufix = np.zeros((phi_u.size1_in(4), M + 1))
+    lam, mu = rng.normal(size=7), rng.normal(size=(6, M)) * 1e-3
+    # the Lagrangian terms of one interval as an MX expression of d = (x, c0, c1), differentiated by CasADi
+    d = ca.MX.sym("d", lay.n_decision)
+    x_end, _, Z = phi_u(d[:7], d[7:7 + nc], d[7 + nc:], ca.DM(0, 1), ufix, p, 0.05)
+    L = ca.dot(ca.DM(lam), x_end) + ca.sum2(ca.sum1(ca.DM(mu) * Z))
+    H_ad = ca.Function("h", [d], [ca.hessian(L, d)[0]])
+    g_ad = ca.Function("g", [d], [ca.gradient(L, d)])
+    d0 = np.concatenate([[1.0, -0.5, 0.05, 20.0, 0.3, 0.1, 3.0], np.full(nc, 0.02), np.full(nc, -0.01)])
+    got = np.array(hess_c(d0[:7], d0[7:7 + nc], d0[7 + nc:], np.zeros(0), ufix, p, 0.05, lam, mu))
+    want = np.array(H_ad(d0))
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-8 * np.abs(want).max())
+    np.testing.assert_allclose(got, got.T, atol=1e-10 * np.abs(want).max())
+    # central differences of the AD gradient, column by column
+    fd = np.zeros_like(want)
+    for k in range(len(d0)):
+        e = np.zeros_like(d0)
+        e[k] = 1e-5 * max(1.0, abs(d0[k]))
+        fd[:, k] = (np.array(g_ad(d0 + e)) - np.array(g_ad(d0 - e))).ravel() / (2 * e[k])
+    np.testing.assert_allclose(got, fd, rtol=1e-4, atol=1e-5 * np.abs(want).max())

@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..build import compiled
+from ..build import CFLAGS, compiled_many
 from ..integrator import step_function
 from ..layout import INPUTS, STATES, STEP_OUTPUTS, WHEELS
 from ..model import ModelStructure
@@ -151,6 +151,7 @@ def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Fun
 
     if not compile:
         return interval_functions(lay)[0], hessian_function(lay), False
-    funcs, lib = compiled(f"phi_{lay.key}", ["phi", "jac_phi"], lambda: list(interval_functions(lay)))
-    (hess,), hlib = compiled(f"hess_{lay.key}", ["hess_phi"], lambda: [hessian_function(lay)], HESSIAN_CFLAGS)
+    (funcs, lib), ((hess,), hlib) = compiled_many([
+        (f"phi_{lay.key}", ["phi", "jac_phi"], lambda: list(interval_functions(lay)), CFLAGS),
+        (f"hess_{lay.key}", ["hess_phi"], lambda: [hessian_function(lay)], HESSIAN_CFLAGS)])
     return funcs[0], hess, lib is not None and hlib is not None

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,6 +39,9 @@ PRIOR_TIME_S = 0.05
 """Time unit of the input-rate prior: the prior adds ``integral (dc/dt / rate_scale)^2 dt / 0.05 s``, i.e.
 each 0.05 s of input history weighs like one observation whose sigma is the rate scale."""
 IX = {f: STATES.index(f) for f in STATES.fields}
+THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+"""Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
+at most 4."""
 
 
 def interp_matrix(grid: np.ndarray, times: np.ndarray) -> ca.DM:
@@ -221,6 +225,7 @@ class Transcription:
             reg.append(d.T)
         r_reg = ca.vertcat(*reg) if reg else ca.MX(0, 1)
         r_ev = ca.vertcat(*res)
+        self.n_evidence = r_ev.numel()
         r = ca.vertcat(r_ev, r_reg)
 
         # initial-state conditions (states not named as unknowns stay at the problem's values)
@@ -276,7 +281,7 @@ class Transcription:
             mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
             mu.append(ca.reshape(lam_g[k_path + 4 * N * M:k_path + 6 * N * M], 2, N * M) if self.sloped
                       else ca.MX(2, N * M))
-            blocks = self.hess_phi.map(N)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end, ca.vertcat(*mu))
+            blocks = self.hess_phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end, ca.vertcat(*mu))
             nd = NX + 2 * nc + len(self.theta)
             P = self._decision_selection(nd)
             BD = ca.diagcat(*[blocks[:, k * nd:(k + 1) * nd] for k in range(N)])

@@ -1,10 +1,13 @@
-"""Uncertainty of a reconstruction: the Gauss-Newton covariance of the constrained least squares.
+"""Uncertainty of a reconstruction: the covariance of the constrained least-squares estimate.
 
-At the solution the residuals ``r`` (in sigma units, so unit variance) have Jacobian ``J`` and the
-equality constraints (shooting gaps, initial conditions) Jacobian ``G``. The covariance of the
-decision vector is the upper-left block of ``[[J^T J, G^T], [G, 0]]^-1`` (the input-rate prior is
-part of ``J``, so the bands are those of the regularised estimate). Decision variables held at a
-bound (a wheel locked at 100 %) are treated as fixed. 95 % intervals are +-1.96 sigma.
+At the solution the residuals ``r = (r_ev, r_prior)`` (evidence in sigma units, so unit variance, and
+the input-rate prior) have Jacobian ``J`` and the equality constraints (shooting gaps, initial
+conditions) Jacobian ``G``. The estimate's response to the evidence noise is ``dw = -B J_ev^T e`` with
+``B`` the upper-left block of ``[[J^T J, G^T], [G, 0]]^-1``, so its covariance is the sandwich
+``B J_ev^T J_ev B``: the scatter of the estimate over repeated noise, the prior held as part of the
+estimator (a posterior ``B`` alone would also count the prior's own spread, and over-cover).
+Decision variables held at a bound (a wheel locked at 100 %) and active inequality constraints are
+treated as fixed. 95 % intervals are +-1.96 sigma.
 """
 
 from __future__ import annotations
@@ -62,8 +65,13 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
         sol = np.asarray(lin.solve(K, ca.DM(rhs)))
     except RuntimeError:
         return None
-    cov_scaled = sol[:n, :]  # columns: selected variables (all here)
-    var = np.clip(np.diag(cov_scaled[sel, :]), 0.0, np.inf) * scale[sel] ** 2  # row sel[k], column k
+    # sandwich: B[:, sel] is sol[:n]; the evidence rows of J map it to the residuals
+    n_ev = tx.n_evidence
+    JQ = np.asarray(ca.mtimes(J[:n_ev, :], ca.DM(sol[:n, :])))
+    cov_sel = JQ.T @ JQ  # selected x selected, scaled
+    cov_scaled = np.zeros((n, len(sel)))
+    cov_scaled[sel, :] = cov_sel
+    var = np.clip(np.diag(cov_sel), 0.0, np.inf) * scale[sel] ** 2
     sd = np.sqrt(var)
     if not np.all(np.isfinite(sd)):
         return None
