@@ -30,6 +30,14 @@ class Exact:
     def sign(self, x: Any) -> Any:
         return ca.sign(x)
 
+    def abs_in(self, x: Any, unit: Any) -> Any:
+        """``|x|`` of a dimensional ``x``; the smooth twin blends over ``eps * unit`` (``unit > 0``)."""
+        return ca.fabs(x)
+
+    def sign_in(self, x: Any, unit: Any) -> Any:
+        """``sign(x)`` of a dimensional ``x``; the smooth twin blends over ``eps * unit`` (``unit > 0``)."""
+        return ca.sign(x)
+
     def max(self, a: Any, b: Any) -> Any:
         return ca.fmax(a, b)
 
@@ -89,6 +97,12 @@ class Smooth(Exact):
 
     def sign(self, x: Any) -> Any:
         return ca.tanh(x / self.eps)
+
+    def abs_in(self, x: Any, unit: Any) -> Any:
+        return self.abs(x / unit) * unit
+
+    def sign_in(self, x: Any, unit: Any) -> Any:
+        return self.sign(x / unit)
 
     def max(self, a: Any, b: Any) -> Any:
         return 0.5 * (a + b + self.abs(a - b))

@@ -12,7 +12,7 @@ from typing import Any, Sequence
 from .ops import Exact
 
 
-def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any]) -> Any:
+def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any], nonnegative: bool = False) -> Any:
     """Piecewise-linear ``y(x)`` through ``(xs[i], ys[i])``, the end values held beyond the table.
 
     Written as a sum of hinges, ``y0 + sum_i (k_i - k_{i-1}) max(x - xs[i], 0)`` with ``k_i`` the slope of
@@ -27,12 +27,15 @@ def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any]) -> Any:
         Where to evaluate.
     xs, ys : sequences of equal length >= 1
         Breakpoints (strictly increasing) and values.
+    nonnegative : bool
+        ``x`` is never below ``xs[0]`` (a slip from an absolute value, with ``xs[0] = 0``): the first
+        hinge is the straight line it equals there, so the smooth twin has no kink at the table's start.
     """
     if len(xs) != len(ys) or len(xs) == 0:
         raise ValueError(f"table needs equal, non-zero lengths, got {len(xs)} and {len(ys)}")
     slopes = [(ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i]) for i in range(len(xs) - 1)] + [0.0]
     y, k_prev = ys[0], 0.0
-    for xi, k in zip(xs, slopes):
-        y = y + (k - k_prev) * ops.max(x - xi, 0.0)
+    for i, (xi, k) in enumerate(zip(xs, slopes)):
+        y = y + (k - k_prev) * ((x - xi) if nonnegative and i == 0 else ops.max(x - xi, 0.0))
         k_prev = k
     return y

@@ -144,8 +144,9 @@ def tire_forces(
     f_brake = attempted_force(tp, brake, tp.brake_mode, fz)
     f_throttle = attempted_force(tp, throttle, tp.throttle_mode, fz)
     fx_att = f_throttle - f_brake * rolling_dir
-    sign_fsx = ops.sign(fx_att)
-    abs_fx_att = ops.abs(fx_att)
+    # forces are compared on the scale of the tire's load: the smooth twin's width is eps * F_z (1 + IsDual)
+    sign_fsx = ops.sign_in(fx_att, fz_pos_g)
+    abs_fx_att = ops.abs_in(fx_att, fz_pos_g)
 
     fy_fiala, skid_lat = fiala_lateral(ops, tp, fz, sin_a)
 
@@ -159,7 +160,7 @@ def tire_forces(
     # Rolling: slip S = (mu_x / mu_p) mu_slip and the rolloff of the lateral force.
     def rolloff_at(abs_fx: Any) -> Any:
         slip = abs_fx * inv_fz * (tp.mu_slip / tp.mu_p)
-        return lerp_table(ops, slip, rolloff_slip, rolloff)
+        return lerp_table(ops, slip, rolloff_slip, rolloff, nonnegative=True)
 
     fx_roll = fx_att
     fy_roll = fy_fiala * rolloff_at(abs_fx_att)
@@ -172,7 +173,7 @@ def tire_forces(
     if antilock:
         eta = tp.eta_a * ops.indicator(-fx_att * rolling_dir * inv_fz)
         fx_abs = fx_lock + (tp.mu_p - tp.mu_s) * abs_cos * fz_pos_g * sign_fsx * eta
-        fy_abs = fy_lock + (fy_fiala * rolloff_at(ops.abs(fx_abs)) - fy_lock) * eta
+        fy_abs = fy_lock + (fy_fiala * rolloff_at(ops.abs_in(fx_abs, fz_pos_g)) - fy_lock) * eta
     else:
         fx_abs, fy_abs = fx_lock, fy_lock
 

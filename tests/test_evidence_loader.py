@@ -230,6 +230,7 @@ def test_defaults(tmp_path):
     assert r.smoothing == (0.05, 0.01)
     assert (r.max_iterations, r.load_iterations, r.tolerance) == (200, 2, 1e-7)
     assert r.stage_max_iterations == 200
+    assert r.hessian == "exact"
     assert r.rate_scales == {} and r.bounds == {}
     tr = p.evidence.track
     assert tr.point_m == (0.0, 0.0)
@@ -378,12 +379,18 @@ def test_empty_evidence(tmp_path):
     ("horizon", "-1 s", "'-1 s'"), ("horizon", "200 s", "'200 s'"), ("smoothing", [0.05, 2], "[0.05, 2"),
     ("smoothing", "0.05", "'0.05'"), ("max_iterations", 0, "= 0:"), ("load_iterations", 51, "= 51:"),
     ("stage_max_iterations", 0, "= 0:"), ("stage_max_iterations", 2.5, "2.5"),
-    ("tolerance", 0, "= 0:"), ("tolerance", "1e-8", "'1e-8'"),
+    ("tolerance", 0, "= 0:"), ("tolerance", "1e-8", "'1e-8'"), ("hessian", "newton", "'newton'"),
 ])
 def test_bad_reconstruction_values(tmp_path, key, value, shown):
     e = error(tmp_path, changed(f"reconstruction.{key}", value))
     assert e.field == f"reconstruction.{key}" and f"reconstruction.{key}" in str(e)
     assert shown in str(e)
+
+
+def test_hessian_choice_is_read_and_its_error_names_the_choices(tmp_path):
+    assert load(tmp_path, changed("reconstruction.hessian", "gauss-newton")).reconstruction.hessian == "gauss-newton"
+    e = error(tmp_path, changed("reconstruction.hessian", "bfgs"))
+    assert "'bfgs'" in str(e) and "exact" in str(e) and "gauss-newton" in str(e)
 
 
 def test_bad_controls_names_the_choices(tmp_path):

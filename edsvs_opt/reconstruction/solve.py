@@ -186,7 +186,7 @@ def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.nda
     replay = simulate(replay_problem) if np.all(np.isfinite(w)) else None
     channels = channel_report(problem, tx, r_ev)
     cov_info = covariance(tx, ws, params, scale, w, lbw, ubw) if ok else None
-    messages = [] if ok else failure_messages(problem, tx, stages, gaps, channels)
+    messages = [] if ok else failure_messages(problem, tx, stages, gaps, channels, speed0)
     return Reconstruction(problem=problem, transcription=tx, w=w, X=X, C=C, theta=th.ravel(), tau=tau.ravel(),
                           substates=S, gaps=gaps, stages=stages, success=ok, build_time_s=build_s,
                           solve_time_s=solve_s, channels=channels, regularization=float(np.sum(r_reg**2)),

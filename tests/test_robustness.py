@@ -1,0 +1,52 @@
+"""Twin experiments on fresh cases: a fixed handful from every family of ``benchmarks/robustness.py``.
+
+Each case is drawn from its seed (a vehicle of the library, speed, input shapes, evidence rates and
+noise), simulated by the exact model at 1 ms, and reconstructed with default settings and the
+unknowns a reconstructionist would name. The reconstruction must converge (IPOPT's own optimality at
+the last smoothing stage) and its 95 % interval of the initial speed must hold the truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import edsvs_opt
+from edsvs_opt.errors import InputError
+from edsvs_opt.reconstruction.twins import FAMILIES, make_case, score
+
+CASES = [("lane_change", 2), ("straight_braking", 0), ("braking_turn", 1), ("spin_to_rest", 3), ("throttle", 2)]
+
+
+def test_every_family_has_a_case():
+    assert {f for f, _ in CASES} == set(FAMILIES)
+
+
+@pytest.mark.parametrize("family, seed", CASES)
+def test_fresh_case_solves_and_its_interval_holds_the_truth(family, seed):
+    case = make_case(family, seed)
+    rec = edsvs_opt.reconstruct(case.problem)
+    row = score(case, rec)
+    assert row["solved"], (case.description, rec.stages, rec.messages)
+    assert row["covered"], (case.description, row)
+    assert 0 < row["sd_mps"] < 0.05 * case.initial_speed_mps
+    assert rec.replay_max_deviation_m() < 1.0
+
+
+def test_cases_are_reproducible_and_name_the_users_unknowns():
+    a, b = make_case("braking_turn", 7), make_case("braking_turn", 7)
+    assert a.description == b.description and a.initial_speed_mps == b.initial_speed_mps
+    np.testing.assert_array_equal(a.problem.evidence.track.x.values, b.problem.evidence.track.x.values)
+    assert make_case("braking_turn", 8).description != a.description
+    unknowns = a.problem.reconstruction.unknowns
+    assert {"initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "steer",
+            "brake"} <= set(unknowns)
+    # the problem's own initial speed is a prior, not the truth
+    assert not math.isclose(a.problem.initial.speed_mps, a.initial_speed_mps, rel_tol=1e-6)
+
+
+def test_unknown_family_is_refused_with_the_choices():
+    with pytest.raises(InputError, match="expected one of lane_change"):
+        make_case("rollover", 0)
