@@ -58,3 +58,27 @@ def test_no_compiler_falls_back_with_a_warning(cache, monkeypatch):
     with pytest.warns(UserWarning, match="no C compiler found"):
         (f,), lib = compiled("unit_test_none", ["twice"], _make)
     assert lib is None and float(f([0.5, 0.0])[0]) == 1.0
+
+
+def test_cache_key_covers_every_module_the_generated_code_comes_from():
+    # the modules the generated Functions are built from, followed through their package imports
+    import ast
+    from pathlib import Path
+
+    root = Path(build_module.__file__).resolve().parent
+    todo, seen = ["build.py", "reconstruction/interval.py", "reconstruction/hessian.py"], set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        here = (root / name).parent
+        for node in ast.walk(ast.parse((root / name).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = here
+                for _ in range(node.level - 1):
+                    base = base.parent
+                target = base / (node.module.replace(".", "/") + ".py") if node.module else None
+                if target is not None and target.exists():
+                    todo.append(target.relative_to(root).as_posix())
+    assert seen - set(build_module.MODEL_SOURCES) <= {"errors.py", "cache.py"}, sorted(seen)

@@ -135,8 +135,36 @@ def test_failed_solve_returns_diagnostics_in_physics_words(truth):
     rec = edsvs_opt.reconstruct(_problem(truth, max_iterations=2))
     assert not rec.success
     text = " ".join(rec.messages)
-    assert "IPOPT stopped" in text and "shooting gap at t =" in text
+    assert "IPOPT did not settle in 2 iterations" in text and "fits the evidence to" in text
+    assert "no interval" in text
+    assert "cannot join" not in text  # the iteration limit, not an infeasible problem
+    open_gap = float(np.max(np.abs(rec.gaps))) > 1e-4
+    assert ("shooting gap at t =" in text) == open_gap
+    if open_gap:
+        assert "stopped before the pieces joined" in text
     assert rec.summary()["status"] == "failed"
+
+
+class _Tx:
+    node_times = np.array([0.0, 0.5, 1.0])
+    last_scale = np.ones(7)
+
+
+@pytest.mark.parametrize("gap, status, expected, absent", [
+    (1e-7, "Maximum_Iterations_Exceeded", "did not settle in 200 iterations", "shooting gap"),
+    (0.3, "Maximum_Iterations_Exceeded", "stopped before the pieces joined", "cannot join"),
+    (0.3, "Infeasible_Problem_Detected", "the inputs cannot join the pieces", "did not settle"),
+])
+def test_failure_messages_blame_a_gap_only_where_one_is_open(gap, status, expected, absent):
+    from edsvs_opt.reconstruction.result import failure_messages
+
+    gaps = np.zeros((7, 2))
+    gaps[5, 1] = gap
+    channels = {"track_x": {"n": 4, "rms_sigma": 1.1, "worst_sigma": 2.0, "worst_time_s": 0.5}}
+    stages = [{"status": status, "iterations": 200, "smoothing": 0.01}]
+    text = " ".join(failure_messages(None, _Tx(), stages, gaps, channels, 22.26))
+    assert expected in text and absent not in text
+    assert "1.1 sigma RMS" in text and "49.8 mph" in text and "no interval" in text
 
 
 @pytest.mark.parametrize("eps", [1e-2, 1e-3, 1e-4])
@@ -170,3 +198,12 @@ def test_rest_only_evidence_is_accepted_by_the_dataclasses():
     assert ev.times().size == 0
     with pytest.raises(edsvs_opt.InputError, match="evidence"):
         Evidence()
+
+
+def test_layout_key_tells_an_antilock_vehicle_from_one_without(truth):
+    from edsvs_opt.reconstruction.transcription import layout_key
+
+    pr = _problem(truth)
+    tires = pr.vehicle.tires
+    abs_tires = type(tires)(**{w: replace(tires[w], antilock=1.0) for w in ("lf", "rf", "lr", "rr")})
+    assert layout_key(pr) != layout_key(replace(pr, vehicle=replace(pr.vehicle, tires=abs_tires)))

@@ -221,8 +221,8 @@ def test_cli_failed_solve_exits_3_with_diagnostics(tmp_path, capfd):
     assert "Traceback" not in out + err
     s = json.loads((out_dir / "summary.json").read_text())
     assert s["status"] == "failed"
-    assert any("shooting gap" in m for m in s["messages"]), s["messages"]
-    assert "shooting gap" in out  # the printed report carries the messages too
+    assert any("did not settle in 2 iterations" in m for m in s["messages"]), s["messages"]
+    assert "did not settle" in out  # the printed report carries the messages too
 
 
 def test_cli_reconstruct_refuses_a_simulation_problem(tmp_path, capfd):

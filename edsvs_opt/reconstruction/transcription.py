@@ -399,7 +399,9 @@ twin's rest blend speed where that is larger (the twin creeps below it, see ``mo
 def layout_key(problem: Problem) -> str:
     """Everything about a reconstruction problem that fixes its NLP's shape (not its data values)."""
     ev, rec = problem.evidence, problem.reconstruction
-    parts = [repr(rec), repr(problem.driver.modes("brake")), repr(problem.driver.modes("throttle")),
+    structure = ModelStructure.fitted(problem.vehicle, problem.surface, smooth=True,
+                                      load_iterations=rec.load_iterations, corrector_iterations=1)
+    parts = [repr(rec), structure.key, repr(problem.driver.modes("brake")), repr(problem.driver.modes("throttle")),
              str(len(problem.vehicle.rolloff.slip)), repr(problem.surface.sloped),
              repr(problem.vehicle.max_steer_rad), repr(problem.vehicle.mass_kg)]
     if ev.track is not None:
