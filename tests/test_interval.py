@@ -19,17 +19,23 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "reconstruction" / 
 DECISION = ("x", "c0", "c1", "theta")
 
 
-@pytest.mark.parametrize("linear", [True, False])
-def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
+def _interval(linear: bool) -> tuple:
+    """The video lane change's transcription, its interval layout, the compiled and uncompiled
+    interval Functions and a parameter vector of the smooth twin (skips without a C compiler)."""
     pr = edsvs_opt.load_problem(PROBLEM)
     tx = Transcription(pr, compile=False)
     lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), linear,
                          tx.theta)
-    phi_c, _, compiled = compiled_interval(lay, True)
-    phi_u, _, _ = compiled_interval(lay, False)
-    if not compiled:
+    compiled_fs, uncompiled_fs = compiled_interval(lay, True), compiled_interval(lay, False)
+    if not compiled_fs[2]:
         pytest.skip("no C compiler")
     p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
+    return tx, lay, compiled_fs, uncompiled_fs, p
+
+
+@pytest.mark.parametrize("linear", [True, False])
+def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
+    tx, lay, (phi_c, _, _), (phi_u, _, _), p = _interval(linear)
     x0 = np.array([1.0, -0.5, 0.05, 20.0, 0.3, 0.1, 3.0])  # x, y, psi, u, v, r, s
     c0, c1 = np.full(lay.n_controls, 0.02), np.full(lay.n_controls, -0.01)
     args = [x0, c0, c1, np.zeros(len(tx.theta)), np.zeros((phi_u.size1_in(4), tx.M + 1)), p, 0.05]
@@ -50,16 +56,8 @@ def test_compiled_interval_jacobian_matches_ad_of_the_chain(linear):
 
 
 def test_compiled_lagrangian_hessian_matches_ad_and_differences():
-    pr = edsvs_opt.load_problem(PROBLEM)
-    tx = Transcription(pr, compile=False)
-    lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), True,
-                         tx.theta)
-    _, hess_c, compiled = compiled_interval(lay, True)
-    phi_u, _, _ = compiled_interval(lay, False)
-    if not compiled:
-        pytest.skip("no C compiler")
+    tx, lay, (_, hess_c, _), (phi_u, _, _), p = _interval(True)
     rng = np.random.default_rng(3)
-    p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
     M, nc = tx.M, lay.n_controls
     ufix = np.zeros((phi_u.size1_in(4), M + 1))
     lam, mu = rng.normal(size=7), rng.normal(size=(6, M)) * 1e-3
