@@ -50,7 +50,8 @@ def _stats(rows: list[dict]) -> dict[str, float]:
             "zsd": float(np.std(z, ddof=1)) if len(z) > 1 else math.nan,
             "zmean": float(np.mean(z)) if len(z) else math.nan,
             "median_it": float(np.median(it)) if len(it) else math.nan, "max_it": float(it.max()) if len(it) else 0,
-            "median_s": float(np.median(t)) if len(t) else math.nan, "max_s": float(t.max()) if len(t) else 0.0}
+            "median_s": float(np.nanmedian(t)) if np.isfinite(t).any() else math.nan,
+            "max_s": float(np.nanmax(t)) if np.isfinite(t).any() else math.nan}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -173,3 +173,119 @@ def heading_unwrap_near(values: np.ndarray, reference: float) -> np.ndarray:
     """Unwrapped headings shifted by whole turns to start near ``reference``."""
     v = np.unwrap(values)
     return v - 2 * math.pi * round((v[0] - reference) / (2 * math.pi))
+
+
+HYPOTHESIS_STEER_DEG = (0.0, 2.0, -2.0, 4.0, -4.0, 7.0, -7.0, 10.0, -10.0)
+"""Road-wheel steer steps (deg) tried by :func:`hypothesis_guess`."""
+HYPOTHESIS_ONSETS_S = (0.1, 0.3, 0.6)
+"""Steer-step onsets (s) tried; the brakes are tried from 0.1 s and 0.3 s after the steer."""
+HYPOTHESIS_MARGIN = 0.5
+"""A hypothesis replaces the track's guess only when its misfit is below this share of the misfit of
+the track guess's own inputs, simulated the same way."""
+
+
+def evidence_misfit(problem: Problem, res: "object") -> float:
+    """Sum of squared residuals (sigma units) of a simulated motion against the evidence: track
+    positions, EDR speeds and the rest pose (states held after the run ends)."""
+    ev, T = problem.evidence, problem.reconstruction.horizon_s
+    t = res.time_s
+
+    def at(name: str, times: np.ndarray) -> np.ndarray:
+        return np.interp(times, t, res.state(name))
+
+    total = 0.0
+    if ev.track is not None:
+        tr = ev.track
+        ok = ~np.isnan(tr.x.values) & ~np.isnan(tr.y.values)
+        ts = tr.time_s[ok]
+        x, y, psi = at("x_m", ts), at("y_m", ts), at("psi_rad", ts)
+        px, py = tr.point_m
+        total += float(np.sum(((x + px * np.cos(psi) - py * np.sin(psi) - tr.x.values[ok]) / tr.x.sigma) ** 2))
+        total += float(np.sum(((y + px * np.sin(psi) + py * np.cos(psi) - tr.y.values[ok]) / tr.y.sigma) ** 2))
+    if ev.edr is not None:
+        ed = ev.edr
+        ok = ~np.isnan(ed.speed.values)
+        ts = ed.time_s[ok] + ed.time_offset_s
+        speed = np.hypot(at("u_mps", ts), at("v_mps", ts))
+        total += float(np.sum(((speed - ed.speed.values[ok]) / ed.speed.sigma) ** 2))
+    if ev.rest is not None:
+        rs = ev.rest
+        total += ((at("x_m", np.array([T]))[0] - rs.x_m) / rs.sigma_position_m) ** 2
+        total += ((at("y_m", np.array([T]))[0] - rs.y_m) / rs.sigma_position_m) ** 2
+        if rs.heading_rad is not None:
+            d = at("psi_rad", np.array([T]))[0] - rs.heading_rad
+            total += (math.atan2(math.sin(d), math.cos(d)) / rs.sigma_heading_rad) ** 2
+    return total
+
+
+def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Table], init) -> "object | None":
+    """The exact model from ``init`` with the profiles' tables (``tables[profile.name]``), or None if the
+    run leaves the model (lift-off, excessive roll)."""
+    from ..simulate import simulate
+
+    d = problem.driver
+    brake, throttle, steer = dict(d.brake), dict(d.throttle), d.steer
+    for prof in profiles:
+        table = tables.get(prof.name, Table.constant(0.0))
+        for f in prof.inputs:
+            kind, _, w = f.partition("_")
+            if kind == "steer":
+                steer = table
+            elif kind == "brake":
+                brake[w] = table
+            else:
+                throttle[w] = table
+    rec = problem.reconstruction
+    sim = replace(problem.simulation, timestep_s=rec.timestep_s, output_interval_s=rec.timestep_s,
+                  end_time_s=rec.horizon_s)
+    drv = DriverInputs(index="time", steer=steer, brake=brake, throttle=throttle, brake_modes=d.brake_modes,
+                       throttle_modes=d.throttle_modes)
+    res = simulate(replace(problem, initial=init, driver=drv, simulation=sim, evidence=None, reconstruction=None))
+    return res if res.termination in ("end_time", "at_rest") else None
+
+
+def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
+                     controls: np.ndarray, nodes: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """A start for loss of control: the best of a few simulated hypotheses, or the track's guess.
+
+    The track's guess takes the heading from the direction of travel and no sideslip, which a car
+    that yaws and slides under locked wheels does not follow. Where a brake (lock-up) profile is
+    unknown, the exact model is run from the track's initial state with a steer step (size and onset
+    from :data:`HYPOTHESIS_STEER_DEG`, :data:`HYPOTHESIS_ONSETS_S`) and each axle's brake off or locked
+    soon after; the hypothesis whose motion best fits the evidence (:func:`evidence_misfit`) is the
+    start when it fits clearly better (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs.
+    """
+    names = [p.name for p in profiles]
+    brakes = [p for p in profiles if p.name.startswith("brake") and p.unit == "1"]
+    if not brakes or problem.evidence.track is None:
+        return states, controls
+    x0 = {k: float(v[0]) for k, v in states.items()}
+    init = replace(problem.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
+                   speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
+    base = _run(problem, profiles, {p.name: Table(tuple(nodes), tuple(controls[j])) for j, p in enumerate(profiles)},
+                replace(init, yaw_rate_radps=x0["r_radps"]))
+    base_misfit = evidence_misfit(problem, base) if base is not None else math.inf
+    best, best_misfit, best_tables = None, base_misfit * HYPOTHESIS_MARGIN, None
+    steer = next((p for p in profiles if p.name == "steer"), None)
+    levels = [(0.0,) * len(brakes)] + [tuple(float(b) for b in np.binary_repr(k, len(brakes))) for k in
+                                       range(1, 2 ** len(brakes))]
+    for deg in HYPOTHESIS_STEER_DEG if steer is not None else (0.0,):
+        delta = float(np.clip(math.radians(deg), steer.lower, steer.upper)) if steer is not None else 0.0
+        for ts in HYPOTHESIS_ONSETS_S:
+            for lag in (0.1, 0.3):
+                for lv in levels:
+                    tables = {"steer": Table((ts, ts + 0.2), (0.0, delta))}
+                    tables |= {p.name: Table((ts + lag, ts + lag + 0.05), (0.0, b)) for p, b in zip(brakes, lv)}
+                    res = _run(problem, profiles, tables, init)
+                    if res is None:
+                        continue
+                    m = evidence_misfit(problem, res)
+                    if m < best_misfit:
+                        best, best_misfit, best_tables = res, m, tables
+    if best is None:
+        return states, controls
+    out = {f: np.interp(nodes, best.time_s, best.state(f)) for f in STATES.fields}
+    out["a_long"] = np.gradient(out["u_mps"], nodes)
+    C = np.stack([np.clip(best_tables.get(n, Table.constant(0.0))(nodes), p.lower, p.upper)
+                  for n, p in zip(names, profiles)])
+    return out, C

@@ -15,7 +15,7 @@ from ..layout import INPUTS, STATES
 from ..model import pack_params, rest_blend_speed
 from ..problem import Problem
 from ..simulate import simulate
-from .guess import control_guess, fixed_inputs, initial_guess, replay_driver
+from .guess import control_guess, fixed_inputs, hypothesis_guess, initial_guess, replay_driver
 from .result import Reconstruction, channel_report, failure_messages
 from .transcription import IX, NX, Transcription, evidence_channels, layout_key
 from .uncertainty import covariance
@@ -129,11 +129,12 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     build_s = 0.0 if cached else time.perf_counter() - t_build
     rec = problem.reconstruction
     nodes = tx.node_times
+    t0 = time.perf_counter()  # the solve's time includes its initial guess
     guess = initial_guess(problem, nodes)
     C0 = np.stack([control_guess(problem, p, guess, nodes) for p in tx.profiles]) if tx.profiles else np.zeros((0, 0))
+    guess, C0 = hypothesis_guess(problem, tx.profiles, guess, C0, nodes)
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
-    t0 = time.perf_counter()
     level = 5 if verbose else 0
     for k, eps in enumerate(rec.smoothing):
         # the stages before the last only warm-start it: they get the (lower) stage limit

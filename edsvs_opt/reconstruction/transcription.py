@@ -293,7 +293,10 @@ class Transcription:
                            ["hess"])
         self.opts = {"hess_lag": hess, "error_on_fail": False, "print_time": False,
                      "ipopt": {"print_level": 0, "sb": "yes", "max_iter": rec.max_iterations, "tol": rec.tolerance,
-                               "mu_strategy": "adaptive", "nlp_scaling_method": "none",
+                               # a small monotone barrier: the start comes from the evidence and a wheel
+                               # locked at 100 % sits on its bound; the adaptive rule began at mu ~ 60
+                               # there, unlocked the wheel and wandered off (spins, throttle cases)
+                               "mu_strategy": "monotone", "mu_init": 1e-3, "nlp_scaling_method": "none",
                                # Gauss-Newton converges linearly once the fit is made: stop when the
                                # objective has settled (five acceptable iterates), gaps closed to 1e-8
                                "acceptable_tol": 1e-2, "acceptable_iter": 5,
