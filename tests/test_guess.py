@@ -1,0 +1,49 @@
+"""The reconstruction's start: the evidence misfit of a simulated motion, and the simulated hypotheses
+that replace the track's guess for a car that yaws and slides under locked wheels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+import edsvs_opt
+from edsvs_opt.reconstruction.guess import control_guess, evidence_misfit, hypothesis_guess, initial_guess
+from edsvs_opt.reconstruction.twins import make_case
+from edsvs_opt.reconstruction.unknowns import profiles
+
+
+def _start(case):
+    pr = case.problem
+    nodes = np.linspace(0.0, pr.reconstruction.horizon_s, pr.reconstruction.intervals + 1)
+    profs = profiles(pr)
+    g = initial_guess(pr, nodes)
+    C = np.stack([control_guess(pr, p, g, nodes) for p in profs])
+    return pr, profs, nodes, g, C
+
+
+def test_misfit_of_the_truth_is_a_chi_square_of_the_observation_count():
+    case = make_case("spin_to_rest", 7)
+    pr = case.problem
+    n = 2 * len(pr.evidence.track.time_s) + 2 + (pr.evidence.rest.heading_rad is not None)
+    m = evidence_misfit(pr, edsvs_opt.simulate(case.truth))
+    assert 0.3 * n < m < 2.5 * n  # noise alone: E = n, sd sqrt(2 n)
+
+
+def test_spin_hypothesis_replaces_the_no_sideslip_guess_and_finds_the_spin():
+    case = make_case("spin_to_rest", 7)  # a 7 deg steer step, rear wheels locked: the car spins 190 deg
+    pr, profs, nodes, g, C = _start(case)
+    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    assert g2 is not g
+    truth = edsvs_opt.simulate(case.truth)
+    d = g2["psi_rad"][-1] - truth.state("psi_rad")[-1]
+    assert abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))) < 20
+    names = [p.name for p in profs]
+    assert C2[names.index("brake_rear"), -1] == 1.0 and C2[names.index("brake_front"), -1] == 0.0
+    assert C2.shape == C.shape and np.all(C2 >= [[p.lower] for p in profs]) and np.all(C2 <= [[p.upper] for p in profs])
+
+
+def test_without_an_unknown_lockup_the_track_guess_stays():
+    pr, profs, nodes, g, C = _start(make_case("lane_change", 2))
+    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    assert g2 is g and C2 is C
