@@ -15,7 +15,7 @@ Evidence channels, each sample with its own standard deviation:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -26,6 +26,11 @@ UNKNOWNS = (
     "steer", "brake", "throttle", "friction_factor", "edr_time_offset",
 )
 """Names a reconstruction may solve for; anything not named stays at its problem-file value."""
+
+POSE_UNKNOWNS = ("initial_x", "initial_y", "initial_heading", "initial_yaw_rate")
+"""Unknowns by default wherever the evidence holds positions (a track or a rest position), unless named
+in ``known``: where the vehicle was, how it pointed and turned at t = 0 is rarely known to the
+centimetre, and holding a wrong value fixed biases everything else."""
 
 HESSIANS = ("exact", "gauss-newton")
 """IPOPT's Hessian of the Lagrangian: exact (the evidence's and the shooting intervals' curvature), or
@@ -213,6 +218,9 @@ class ReconstructionSettings:
         warm-starts the last; at most ``max_iterations``).
     hessian : {'exact', 'gauss-newton'}
         IPOPT's Hessian of the Lagrangian (see :data:`HESSIANS`).
+    known : tuple of str
+        Names held at their problem-file values although they would be unknowns by default
+        (:data:`POSE_UNKNOWNS` with position evidence; see :meth:`with_pose_defaults`).
     """
 
     unknowns: tuple[str, ...]
@@ -229,12 +237,21 @@ class ReconstructionSettings:
     load_iterations: int = 2
     tolerance: float = 1e-7
     hessian: str = "exact"
+    known: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         bad = [u for u in self.unknowns if u not in UNKNOWNS]
         if bad:
             raise InputError(f"reconstruction.unknowns: unknown name {bad[0]!r}; expected names from "
                              f"{', '.join(UNKNOWNS)}", field="reconstruction.unknowns")
+        bad = [k for k in self.known if k not in UNKNOWNS]
+        if bad:
+            raise InputError(f"reconstruction.known: unknown name {bad[0]!r}; expected names from "
+                             f"{', '.join(UNKNOWNS)}", field="reconstruction.known")
+        both = [k for k in self.known if k in self.unknowns]
+        if both:
+            raise InputError(f"reconstruction.known: {both[0]!r} is also in reconstruction.unknowns; name it in "
+                             f"one of them", field="reconstruction.known")
         if len(set(self.unknowns)) != len(self.unknowns):
             raise InputError(f"reconstruction.unknowns = {list(self.unknowns)}: a name appears twice",
                              field="reconstruction.unknowns")
@@ -269,6 +286,14 @@ class ReconstructionSettings:
             if not lo < hi:
                 raise InputError(f"reconstruction.bounds.{k} = [{lo}, {hi}]: expected lower < upper",
                                  field=f"reconstruction.bounds.{k}")
+
+    def with_pose_defaults(self, evidence: "Evidence") -> "ReconstructionSettings":
+        """These settings with :data:`POSE_UNKNOWNS` added to the unknowns where ``evidence`` holds
+        positions, except those named in ``known`` (or already unknown)."""
+        if evidence.track is None and evidence.rest is None:
+            return self
+        extra = tuple(k for k in POSE_UNKNOWNS if k not in self.unknowns and k not in self.known)
+        return replace(self, unknowns=self.unknowns + extra) if extra else self
 
     @property
     def interval_s(self) -> float:

@@ -174,6 +174,10 @@ def _reconstruction(sec: Section, simulation_end_time: float,
     if tolerance == 0:
         raise InputError(f"{sec.key('tolerance')} = {sec.raw('tolerance')!r}: expected a number in (0, 1]",
                          field=sec.key("tolerance"))
+    known = sec.raw("known", [])
+    if not (isinstance(known, list) and all(isinstance(u, str) for u in known)):
+        raise InputError(f"{sec.key('known')} = {known!r}: expected a list of names from {', '.join(UNKNOWNS)}",
+                         field=sec.key("known"))
     rate_scales = _rate_scales(sec.sub("rate_scales"), driver) if sec.has("rate_scales") else {}
     bounds = _bounds(sec.sub("bounds"), driver) if sec.has("bounds") else {}
     settings = ReconstructionSettings(
@@ -191,6 +195,7 @@ def _reconstruction(sec: Section, simulation_end_time: float,
         tolerance=tolerance,
         rate_scales=rate_scales,
         bounds=bounds,
+        known=tuple(known),
     )
     sec.done()
     return settings

@@ -377,6 +377,7 @@ def _load_problem(path: Path) -> Problem:
     if top.has("reconstruction"):
         reconstruction = _reconstruction(top.sub("reconstruction"), sim.end_time_s, driver)
         evidence = _evidence(top.sub("evidence"), path.parent, reconstruction)
+        reconstruction = reconstruction.with_pose_defaults(evidence)
     top.done()
     return Problem(name=name, vehicle=vehicle, surface=surface, initial=initial, driver=driver, simulation=sim,
                    units=units, path=path, evidence=evidence, reconstruction=reconstruction)

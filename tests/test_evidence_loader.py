@@ -183,7 +183,9 @@ def test_full_example_gives_si_arrays(tmp_path):
     p = load(tmp_path, FULL)
     r = p.reconstruction
     assert isinstance(r, ReconstructionSettings)
-    assert r.unknowns == ("initial_speed", "steer", "edr_time_offset")
+    # a track gives positions: the initial pose and yaw rate are unknowns by default
+    assert r.unknowns == ("initial_speed", "steer", "edr_time_offset", "initial_x", "initial_y", "initial_heading",
+                          "initial_yaw_rate")
     assert (r.horizon_s, r.intervals, r.substeps, r.controls, r.brake_groups) == (3.0, 60, 4, "constant", "wheel")
     assert r.smoothing == (0.1, 0.02, 0.005)
     assert (r.max_iterations, r.load_iterations, r.tolerance) == (300, 3, 1e-6)
@@ -391,6 +393,27 @@ def test_hessian_choice_is_read_and_its_error_names_the_choices(tmp_path):
     assert load(tmp_path, changed("reconstruction.hessian", "gauss-newton")).reconstruction.hessian == "gauss-newton"
     e = error(tmp_path, changed("reconstruction.hessian", "bfgs"))
     assert "'bfgs'" in str(e) and "exact" in str(e) and "gauss-newton" in str(e)
+
+
+def test_known_holds_a_default_pose_unknown_and_is_checked(tmp_path):
+    r = load(tmp_path, changed("reconstruction.known", ["initial_x", "initial_heading"])).reconstruction
+    assert "initial_x" not in r.unknowns and "initial_heading" not in r.unknowns
+    assert "initial_y" in r.unknowns and "initial_yaw_rate" in r.unknowns
+    assert r.known == ("initial_x", "initial_heading")
+    e = error(tmp_path, changed("reconstruction.known", ["initial_z"]))
+    assert e.field == "reconstruction.known" and "'initial_z'" in str(e) and "initial_x" in str(e)
+    e = error(tmp_path, changed("reconstruction.known", ["steer"]))
+    assert "also in reconstruction.unknowns" in str(e)
+    e = error(tmp_path, changed("reconstruction.known", "initial_x"))
+    assert e.field == "reconstruction.known" and "expected a list" in str(e)
+
+
+def test_without_position_evidence_the_pose_stays_held():
+    from edsvs_opt.evidence import Channel, EdrSpeed, Evidence
+
+    edr = EdrSpeed(np.array([0.0, 1.0]), Channel(np.array([20.0, 19.0]), 0.3, "evidence.edr.speed"))
+    settings = ReconstructionSettings(unknowns=("initial_speed",), horizon_s=2.0)
+    assert settings.with_pose_defaults(Evidence(edr=edr)) is settings
 
 
 def test_bad_controls_names_the_choices(tmp_path):

@@ -197,8 +197,9 @@ def test_cli_reconstruct_writes_its_files(tmp_path, capfd):
     for k in SUMMARY_KEYS:
         assert k in s, k
     assert s["status"] == "solved"
-    assert s["unknowns"] == ["initial_speed", "steer"]
     truth = json.loads((FOLDER / "lane_change_video_truth.json").read_text())
+    assert s["unknowns"] == truth["unknowns"]
+    assert {"initial_x", "initial_y", "initial_heading", "initial_yaw_rate"} <= set(s["unknowns"])
     lo, hi = s["initial_speed_ci95_mps"]
     assert lo < truth["initial_speed"]["mps"] < hi  # 45 mph inside the 95 % interval
     assert "initial speed" in out and "mph" in out  # the problem's display units are US

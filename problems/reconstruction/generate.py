@@ -123,10 +123,10 @@ CASES = (
         title="Lane change seen on video",
         description=("BMW 320i lane change to the left at 45 mph (problems/lane_change.toml), 4 s. The front-bumper "
                      "centre is tracked on video at 30 Hz, 5 cm noise in x and y; frames 59-61 (t = 1.97-2.03 s) "
-                     "are occluded. Unknown: initial speed, steer."),
+                     "are occluded. Unknown: initial speed, pose and yaw rate, steer."),
         seed=20240101,
         prior_offset_mph=-10.0,
-        unknowns=("initial_speed", "steer"),
+        unknowns=("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "steer"),
         substeps=5,
         interval_s=0.05,
         horizon_s=4.0,
@@ -138,11 +138,11 @@ CASES = (
         title="Braking in a turn, EDR speeds and a sparse track",
         description=("Ford Escort (1300 kg) at 50 mph in a gentle left curve (2 deg road-wheel steer), braking from "
                      "1.0 s to 40 % lock-up front / 30 % rear, 3 s. EDR speeds at 2 Hz from t = 0 (1 mph sigma, "
-                     "known clock offset 0 s) and a CG track at 10 Hz (10 cm). Unknown: initial speed, steer, "
+                     "known clock offset 0 s) and a CG track at 10 Hz (10 cm). Unknown: initial speed, pose and yaw rate, steer, "
                      "brake per axle."),
         seed=20240102,
         prior_offset_mph=+10.0,
-        unknowns=("initial_speed", "steer", "brake"),
+        unknowns=("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "steer", "brake"),
         substeps=5,
         interval_s=0.05,
         horizon_s=3.0,
@@ -156,10 +156,10 @@ CASES = (
         description=("Ford Escort at 50 mph, sharp steer right (0 -> 8 deg road wheel in 0.3 s, held), rear wheels "
                      "locked from 0.5 s (handbrake), front unbraked; it spins to rest. Evidence: the rest position "
                      "and heading (0.3 m, 5 deg) and a dash-camera track of the CG over the first 1.0 s at 10 Hz "
-                     "(10 cm). Unknown: initial speed, steer; the brake is known."),
+                     "(10 cm). Unknown: initial speed, pose and yaw rate, steer; the brake is known."),
         seed=20240103,
         prior_offset_mph=-10.0,
-        unknowns=("initial_speed", "steer"),
+        unknowns=("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "steer"),
         substeps=5,
         interval_s=0.05,
         horizon_s=None,
