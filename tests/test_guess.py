@@ -47,3 +47,11 @@ def test_without_an_unknown_lockup_the_track_guess_stays():
     pr, profs, nodes, g, C = _start(make_case("lane_change", 2))
     g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
     assert g2 is g and C2 is C
+
+
+def test_below_the_friction_limit_no_hypothesis_is_tried():
+    # braking in a turn at 0.19 g, 69 % / 39 % lock-up: rolling tires; a spin hypothesis fits its CG track
+    # better than the track guess's own inputs run open loop, so only the limit keeps it out
+    pr, profs, nodes, g, C = _start(make_case("braking_turn", 12))
+    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    assert g2 is g and C2 is C

@@ -181,7 +181,14 @@ HYPOTHESIS_ONSETS_S = (0.1, 0.3, 0.6)
 """Steer-step onsets (s) tried; the brakes are tried from 0.1 s and 0.3 s after the steer."""
 HYPOTHESIS_MARGIN = 0.5
 """A hypothesis replaces the track's guess only when its misfit is below this share of the misfit of
-the track guess's own inputs, simulated the same way."""
+the track guess's own inputs, simulated the same way..."""
+HYPOTHESIS_RMS_SIGMA = 5.0
+"""... and its residuals are within this many sigma, RMS (a plausible explanation, not just the least
+bad of a few)."""
+FRICTION_LIMIT_SHARE = 0.85
+"""Hypotheses are tried only where the track's acceleration (the 90th percentile of its magnitude)
+reaches this share of mu_peak g: tires at their limit, where a car may lock, yaw and slide. Below it
+the motion is a rolling one that the track's guess follows."""
 
 
 def evidence_misfit(problem: Problem, res: "object") -> float:
@@ -218,6 +225,18 @@ def evidence_misfit(problem: Problem, res: "object") -> float:
     return total
 
 
+def _observation_count(problem: Problem) -> int:
+    """How many terms :func:`evidence_misfit` sums."""
+    ev, n = problem.evidence, 0
+    if ev.track is not None:
+        n += 2 * int(np.sum(~np.isnan(ev.track.x.values) & ~np.isnan(ev.track.y.values)))
+    if ev.edr is not None:
+        n += int(np.sum(~np.isnan(ev.edr.speed.values)))
+    if ev.rest is not None:
+        n += 2 + (ev.rest.heading_rad is not None)
+    return max(n, 1)
+
+
 def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Table], init) -> "object | None":
     """The exact model from ``init`` with the profiles' tables (``tables[profile.name]``), or None if the
     run leaves the model (lift-off, excessive roll)."""
@@ -250,14 +269,21 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
 
     The track's guess takes the heading from the direction of travel and no sideslip, which a car
     that yaws and slides under locked wheels does not follow. Where a brake (lock-up) profile is
-    unknown, the exact model is run from the track's initial state with a steer step (size and onset
+    unknown and the track shows the tires at their limit (:data:`FRICTION_LIMIT_SHARE`), the exact
+    model is run from the track's initial state with a steer step (size and onset
     from :data:`HYPOTHESIS_STEER_DEG`, :data:`HYPOTHESIS_ONSETS_S`) and each axle's brake off or locked
     soon after; the hypothesis whose motion best fits the evidence (:func:`evidence_misfit`) is the
-    start when it fits clearly better (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs.
+    start when it fits clearly better (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs
+    and fits at all (:data:`HYPOTHESIS_RMS_SIGMA`).
     """
     names = [p.name for p in profiles]
     brakes = [p for p in profiles if p.name.startswith("brake") and p.unit == "1"]
     if not brakes or problem.evidence.track is None:
+        return states, controls
+    veh = problem.vehicle
+    mu = min(veh.tires[w].mu_peak for w in ("lf", "rf", "lr", "rr")) * problem.surface.friction_factor
+    accel = np.hypot(states["a_long"], states["u_mps"] * states["r_radps"])
+    if np.percentile(accel, 90) < FRICTION_LIMIT_SHARE * mu * G_MPS2:
         return states, controls
     x0 = {k: float(v[0]) for k, v in states.items()}
     init = replace(problem.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
@@ -282,7 +308,7 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
                     m = evidence_misfit(problem, res)
                     if m < best_misfit:
                         best, best_misfit, best_tables = res, m, tables
-    if best is None:
+    if best is None or best_misfit > HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem):
         return states, controls
     out = {f: np.interp(nodes, best.time_s, best.state(f)) for f in STATES.fields}
     out["a_long"] = np.gradient(out["u_mps"], nodes)
