@@ -87,7 +87,12 @@ def _reconstruct(args: argparse.Namespace) -> int:
     if problem.reconstruction is None:
         raise InputError(f"{args.problem}: no [reconstruction] section; expected a reconstruction problem "
                          f"(use 'edsvs-opt simulate' for a forward run)", field="reconstruction")
-    rec = reconstruct(problem, compile=not args.no_compile, verbose=not args.quiet)
+    def stage_line(st: dict) -> None:
+        if not args.quiet:
+            print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations  objective {st['objective']:.6g}  "
+                  f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
+
+    rec = reconstruct(problem, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)
     paths = rec.write(args.out, plot=not args.no_plot)
     print(reconstruction_report(rec))
     print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
@@ -108,7 +113,8 @@ def parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, required=True, help="output directory")
     rec.add_argument("--no-plot", action="store_true", help="skip reconstruction.png")
     rec.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine, no C compiler")
-    rec.add_argument("--quiet", action="store_true", help="do not print IPOPT's iterations")
+    rec.add_argument("--verbose", action="store_true", help="print IPOPT's iteration log")
+    rec.add_argument("--quiet", action="store_true", help="no line per smoothing stage (the result is printed)")
     rec.set_defaults(run=_reconstruct)
     return ap
 

@@ -181,9 +181,12 @@ def _run(argv, capfd):
 
 def test_cli_reconstruct_writes_its_files(tmp_path, capfd):
     out_dir = tmp_path / "out"
-    code, out, err = _run(["reconstruct", FOLDER / "lane_change_video.toml", "--out", out_dir, "--quiet"], capfd)
+    code, out, err = _run(["reconstruct", FOLDER / "lane_change_video.toml", "--out", out_dir], capfd)
     assert code == 0, out + err
     assert "Traceback" not in out + err
+    # quiet by default: a line per smoothing stage, no IPOPT log
+    assert out.count("  smoothing ") == 2 and "largest gap" in out
+    assert "EXIT:" not in out and "Number of Iterations" not in out
     for f in ("inputs.csv", "trajectory.csv", "summary.json", "reconstruction.png"):
         assert (out_dir / f).is_file(), f
     assert not list(out_dir.glob(".tmp-*"))
@@ -213,6 +216,15 @@ def _failing_copy(tmp_path: Path) -> Path:
     path = tmp_path / "lane_change_video_2_iterations.toml"
     path.write_text(text)
     return path
+
+
+def test_cli_verbose_prints_ipopts_log_and_quiet_no_stage_lines(tmp_path, capfd):
+    code, out, _ = _run(["reconstruct", FOLDER / "lane_change_video.toml", "--out", tmp_path / "v", "--verbose",
+                         "--no-plot"], capfd)
+    assert code == 0 and "EXIT:" in out
+    code, out, _ = _run(["reconstruct", FOLDER / "lane_change_video.toml", "--out", tmp_path / "q", "--quiet",
+                         "--no-plot"], capfd)
+    assert code == 0 and "  smoothing " not in out and "initial speed" in out
 
 
 def test_cli_failed_solve_exits_3_with_diagnostics(tmp_path, capfd):

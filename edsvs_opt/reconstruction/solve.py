@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
@@ -99,7 +99,8 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
     return scale, params, lbw, ubw, w0
 
 
-def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False) -> Reconstruction:
+def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False,
+                on_stage: Callable[[dict], None] | None = None) -> Reconstruction:
     """Find the inputs and initial state that make the EDSVS model reproduce the evidence.
 
     Direct multiple shooting over the same integrator step that :func:`edsvs_opt.simulate` runs,
@@ -115,6 +116,9 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
         Compile the shooting interval and its Jacobian to C (cached on disk).
     verbose : bool, keyword-only
         Print IPOPT's iteration lines.
+    on_stage : callable, keyword-only
+        Called after each smoothing stage with its record (``smoothing``, ``status``, ``iterations``,
+        ``success``, ``objective``, ``max_gap``: the largest shooting gap in units of the state scales).
 
     Returns
     -------
@@ -150,8 +154,12 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel() * scale
         lam_g, lam_x = sol["lam_g"], sol["lam_x"]
+        g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
         stages.append({"smoothing": eps, "status": st["return_status"], "iterations": int(st["iter_count"]),
-                       "success": bool(st["success"])})
+                       "success": bool(st["success"]), "objective": float(sol["f"]),
+                       "max_gap": float(np.max(np.abs(g))) if g.size else 0.0})
+        if on_stage is not None:
+            on_stage(stages[-1])
         if not all(np.isfinite(w)):
             break
     solve_s = time.perf_counter() - t0
