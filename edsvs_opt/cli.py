@@ -71,6 +71,16 @@ def reconstruction_report(rec: object) -> str:
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu, 2)}{band}",
         f"  unknowns         {', '.join(s['unknowns'])}",
     ]
+    for name, e in s["estimates"].items():
+        if name == "initial_speed":
+            continue
+        kind = e["kind"]
+
+        def show(v: float) -> str:
+            return f"{v:.3f}" if kind == "factor" else display(v, kind, sysu, 3 if kind == "time" else 2)
+
+        band = f" (95 %: {show(e['ci95'][0])} to {show(e['ci95'][1])})" if e["ci95"] else ""
+        lines.append(f"  {name.replace('_', ' '):<16} {show(e['value'])}{band}")
     for name, c in rec.channels.items():
         lines.append(f"  residual {name:<14} rms {c['rms_sigma']:.2f} sigma over {c['n']} samples")
     lines.append(f"  exact replay     max {display(s['replay_max_deviation_m'], 'length', sysu, 2)} from the observed "

@@ -203,6 +203,13 @@ def test_cli_reconstruct_writes_its_files(tmp_path, capfd):
     truth = json.loads((FOLDER / "lane_change_video_truth.json").read_text())
     assert s["unknowns"] == truth["unknowns"]
     assert {"initial_x", "initial_y", "initial_heading", "initial_yaw_rate"} <= set(s["unknowns"])
+    # every scalar unknown has its estimate and interval; the twin started at the origin, heading 0, no yaw
+    assert set(s["estimates"]) == set(s["unknowns"]) - {"steer"}
+    for name in ("initial_x", "initial_y", "initial_heading", "initial_yaw_rate"):
+        lo, hi = s["estimates"][name]["ci95"]
+        assert lo < 0.0 < hi, (name, lo, hi)
+    assert s["estimates"]["initial_speed"]["ci95"] == s["initial_speed_ci95_mps"]
+    assert "initial heading" in out and "deg" in out
     lo, hi = s["initial_speed_ci95_mps"]
     assert lo < truth["initial_speed"]["mps"] < hi  # 45 mph inside the 95 % interval
     assert "initial speed" in out and "mph" in out  # the problem's display units are US

@@ -150,6 +150,34 @@ class Reconstruction:
         d = Z95 * self.covariance.initial_speed_sd_mps
         return (self.initial_speed_mps - d, self.initial_speed_mps + d)
 
+    def estimates(self) -> dict[str, dict[str, Any]]:
+        """Every scalar unknown: its estimate (SI), 95 % interval (None without a covariance) and kind.
+
+        Keys are the unknowns' names (``initial_speed``, ``initial_x``, ``initial_heading``, ...,
+        ``friction_factor``, ``edr_time_offset``); ``kind`` is the quantity's kind for display
+        (``speed``, ``length``, ``angle``, ``angular_rate``, ``time`` or ``factor``).
+        """
+        cov, x0 = self.covariance, self.X[:, 0]
+        u0, v0 = float(x0[IX["u_mps"]]), float(x0[IX["v_mps"]])
+        rows = {"initial_speed": (self.initial_speed_mps, "speed",
+                                  cov.initial_speed_sd_mps if cov else None),
+                "initial_sideslip": (math.atan2(v0, u0), "angle", cov.initial_sideslip_sd_rad if cov else None)}
+        for name, field_, kind in (("initial_x", "x_m", "length"), ("initial_y", "y_m", "length"),
+                                   ("initial_heading", "psi_rad", "angle"),
+                                   ("initial_yaw_rate", "r_radps", "angular_rate")):
+            rows[name] = (float(x0[IX[field_]]), kind, float(cov.initial_state_sd[IX[field_]]) if cov else None)
+        if len(self.theta):
+            rows["friction_factor"] = (float(self.theta[0]), "factor", float(cov.theta_sd[0]) if cov else None)
+        if len(self.tau):
+            rows["edr_time_offset"] = (float(self.tau[0]), "time", float(cov.tau_sd[0]) if cov else None)
+        out = {}
+        for name in self.problem.reconstruction.unknowns:
+            if name in rows:
+                value, kind, sd = rows[name]
+                ci = [value - Z95 * sd, value + Z95 * sd] if sd is not None and math.isfinite(sd) else None
+                out[name] = {"value": value, "ci95": ci, "kind": kind}
+        return out
+
     def control_band(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
         if self.covariance is None:
             return None
@@ -216,6 +244,7 @@ class Reconstruction:
             "replay_max_deviation_m": self.replay_max_deviation_m(),
             "replay_state_mismatch_m": self.replay_state_mismatch(),
             "unknowns": list(self.problem.reconstruction.unknowns),
+            "estimates": self.estimates(),
             "friction_factor": float(self.theta[0]) if len(self.theta) else None,
             "friction_factor_ci95": self._ci(self.theta, "theta_sd"),
             "edr_time_offset_s": float(self.tau[0]) if len(self.tau) else None,

@@ -29,6 +29,7 @@ class CovarianceInfo:
     theta_sd: np.ndarray
     tau_sd: np.ndarray
     initial_state_sd: np.ndarray  # NX, at t = 0
+    initial_sideslip_sd_rad: float = float("nan")
 
 
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
@@ -82,6 +83,8 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     g = np.array([u0 / spd * scale[iu], v0 / spd * scale[iv]])
     cuv = cov_scaled[np.ix_([iu, iv], [iu, iv])]  # columns 0..NX-1 are the initial state
     speed_sd = float(np.sqrt(max(g @ cuv @ g, 0.0)))
+    gb = np.array([-v0 / spd**2 * scale[iu], u0 / spd**2 * scale[iv]])  # d atan2(v, u)
+    slip_sd = float(np.sqrt(max(gb @ cuv @ gb, 0.0)))
     ctrl = sd[NX:NX + tx.n_c].reshape(tx.nc_nodes, len(tx.profiles)).T if tx.n_c else np.zeros((0, 0))
     rest = sd[NX + tx.n_c:]
-    return CovarianceInfo(speed_sd, ctrl, rest[:len(tx.theta)], rest[len(tx.theta):], sd[:NX])
+    return CovarianceInfo(speed_sd, ctrl, rest[:len(tx.theta)], rest[len(tx.theta):], sd[:NX], slip_sd)
