@@ -52,6 +52,9 @@ def _simulate(args: argparse.Namespace) -> int:
     from .simulate import simulate
 
     problem = load_problem(args.problem)
+    if problem.reconstruction is not None:
+        print("note: a reconstruction problem: this runs its starting values ([initial] and the driver tables), "
+              "not a reconstruction (use 'edsvs-opt reconstruct')")
     result = simulate(problem, compile=not args.no_compile)
     paths = result.write(args.out, plot=not args.no_plot)
     print(simulation_report(result))
@@ -105,6 +108,11 @@ def _reconstruct(args: argparse.Namespace) -> int:
     rec = reconstruct(problem, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)
     paths = rec.write(args.out, plot=not args.no_plot)
     print(reconstruction_report(rec))
+    if args.write_problem is not None:
+        if rec.success:
+            paths["problem"] = rec.write_problem(args.write_problem)
+        else:
+            print(f"  not written      {args.write_problem}: the reconstruction failed")
     print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
     return 0 if rec.success else EXIT_RUN_FAILED
 
@@ -124,6 +132,8 @@ def parser() -> argparse.ArgumentParser:
     rec.add_argument("--no-plot", action="store_true", help="skip reconstruction.png")
     rec.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine, no C compiler")
     rec.add_argument("--verbose", action="store_true", help="print IPOPT's iteration log")
+    rec.add_argument("--write-problem", type=Path, metavar="FILE",
+                     help="also write the reconstructed motion as a problem file that 'simulate' replays")
     rec.add_argument("--quiet", action="store_true", help="no line per smoothing stage (the result is printed)")
     rec.set_defaults(run=_reconstruct)
     return ap

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -272,6 +272,20 @@ class Reconstruction:
                 lo, hi = np.clip(band[0], p.lower, p.upper), np.clip(band[1], p.lower, p.upper)
                 cols[f"{p.name}_lo95_{unit}"], cols[f"{p.name}_hi95_{unit}"] = lo * f, hi * f
         return cols
+
+    def write_problem(self, path: str | Path) -> Path:
+        """Write the reconstructed motion as an ordinary problem file (the initial state, the input tables,
+        a fitted friction factor, the reconstruction's step): ``edsvs-opt simulate`` of it replays
+        ``trajectory.csv``."""
+        from ..problem_writer import problem_toml
+
+        pr = replace(self.replay_problem, name=f"{self.problem.name} (reconstructed)")
+        path = Path(path)
+        _atomic_write(path, problem_toml(pr, comment=(
+            f"The reconstruction of {self.problem.name!r}, written by edsvs-opt reconstruct --write-problem.\n"
+            f"Initial state and inputs as reconstructed (IPOPT: {self.stages[-1]['status']}); simulating it "
+            f"replays trajectory.csv.")))
+        return path
 
     def write(self, out_dir: str | Path, plot: bool = True) -> dict[str, Path]:
         """Write inputs.csv, trajectory.csv (the exact replay), summary.json and reconstruction.png."""
