@@ -88,6 +88,7 @@ def reconstruction_report(rec: object) -> str:
         lines.append(f"  residual {name:<14} rms {c['rms_sigma']:.2f} sigma over {c['n']} samples")
     lines.append(f"  exact replay     max {display(s['replay_max_deviation_m'], 'length', sysu, 2)} from the observed "
                  f"path")
+    lines += [f"  not pinned: {w}" for w in s["not_pinned"]]
     lines += [f"  warning: {w}" for w in s["warnings"]] + [f"  {m}" for m in s["messages"]]
     return "\n".join(lines)
 

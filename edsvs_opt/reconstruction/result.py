@@ -178,6 +178,32 @@ class Reconstruction:
                 out[name] = {"value": value, "ci95": ci, "kind": kind}
         return out
 
+    def not_pinned(self) -> list[str]:
+        """What the evidence does not pin down, in words: every scalar unknown whose 95 % interval is
+        wider than :data:`PIN_LIMITS` allows, and every input profile whose band is wider than its
+        limit somewhere (with the time span). Empty without a covariance."""
+        if self.covariance is None:
+            return []
+        out = []
+        for name, e in self.estimates().items():
+            limit = PIN_LIMITS[name] * (abs(e["value"]) if name == "initial_speed" else 1.0)
+            if e["ci95"] and (e["ci95"][1] - e["ci95"][0]) / 2 > limit:
+                lo, hi = e["ci95"]
+                unit, f = PIN_UNITS[e["kind"]]
+                out.append(f"the {name.replace('_', ' ')} is not pinned by the evidence: 95 % from {lo * f:.3g} to "
+                           f"{hi * f:.3g} {unit}".rstrip())
+        t = self.node_times_s
+        for j, prof in enumerate(self.profiles):
+            half = Z95 * self.covariance.control_sd[j]
+            limit = PIN_LIMITS[prof.unit]
+            wide = half > limit
+            if wide.any():
+                k0, k1 = int(np.flatnonzero(wide)[0]), int(np.flatnonzero(wide)[-1])
+                unit, f = PIN_UNITS[{"rad": "angle", "1": "fraction", "N": "force"}[prof.unit]]
+                out.append(f"the {prof.name.replace('_', ' ')} from {t[k0]:.2f} s to {t[k1]:.2f} s is not pinned by "
+                           f"the evidence: its 95 % band is up to +-{half.max() * f:.3g} {unit}".rstrip())
+        return out
+
     def control_band(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
         if self.covariance is None:
             return None
@@ -245,6 +271,7 @@ class Reconstruction:
             "replay_state_mismatch_m": self.replay_state_mismatch(),
             "unknowns": list(self.problem.reconstruction.unknowns),
             "estimates": self.estimates(),
+            "not_pinned": self.not_pinned(),
             "friction_factor": float(self.theta[0]) if len(self.theta) else None,
             "friction_factor_ci95": self._ci(self.theta, "theta_sd"),
             "edr_time_offset_s": float(self.tau[0]) if len(self.tau) else None,
@@ -307,6 +334,17 @@ class Reconstruction:
 
 
 REPLAY_WARNING_M = 0.5
+
+PIN_LIMITS = {"initial_speed": 0.05, "initial_x": 1.0, "initial_y": 1.0, "initial_heading": math.radians(10.0),
+              "initial_yaw_rate": math.radians(20.0), "initial_sideslip": math.radians(5.0), "friction_factor": 0.1,
+              "edr_time_offset": 0.25, "rad": math.radians(2.0), "1": 0.25, "N": 2000.0}
+"""Half-widths of a 95 % interval above which a quantity is reported as not pinned by the evidence:
+the initial speed as a share of itself (5 %), positions 1 m, heading 10 deg, yaw rate 20 deg/s,
+sideslip 5 deg, friction factor 0.1, EDR offset 0.25 s; input bands: steer 2 deg, lock-up 0.25,
+force 2000 N."""
+PIN_UNITS = {"speed": ("m/s", 1.0), "length": ("m", 1.0), "angle": ("deg", 180 / math.pi),
+             "angular_rate": ("deg/s", 180 / math.pi), "time": ("s", 1.0), "factor": ("", 1.0),
+             "fraction": ("", 1.0), "force": ("N", 1.0)}
 
 
 def _finite(obj: Any) -> Any:
