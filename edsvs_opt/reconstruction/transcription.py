@@ -26,7 +26,6 @@ import casadi as ca
 import numpy as np
 
 from ..layout import INPUTS, STATES
-from ..dynamics import rhs
 from ..model import ModelStructure, rest_blend_speed
 from ..problem import Problem
 from ..simulate import ROLL_PITCH_LIMIT_RAD
@@ -43,14 +42,6 @@ IX = {f: STATES.index(f) for f in STATES.fields}
 THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
-
-
-def _lateral_and_yaw_acceleration(structure: ModelStructure) -> ca.Function:
-    """``(x, u, p) -> (v_dot, r_dot)``, m/s^2 and rad/s^2, of the smooth twin at one point: a Function of
-    these two alone, so that no other output's derivative (0 times a branch's inf) enters the AD."""
-    x, u, p = STATES.sym(ca.SX), INPUTS.sym(ca.SX), structure.params().sym(ca.SX)
-    xdot, _ = rhs(structure, x, u, p)
-    return ca.Function("lateral_and_yaw_acceleration", [x, u, p], [xdot[IX["v_mps"]], xdot[IX["r_radps"]]])
 
 
 def interp_matrix(grid: np.ndarray, times: np.ndarray) -> ca.DM:
@@ -249,20 +240,7 @@ class Transcription:
                 g_init.append((x0[IX[fieldname]] - init[k]) / sx[IX[fieldname], 0])
         u0, v0 = x0[IX["u_mps"]], x0[IX["v_mps"]]
         speed_known, slip_known = "initial_speed" not in rec.unknowns, "initial_sideslip" not in rec.unknowns
-        self.steady_start = "initial_yaw_rate" in rec.unknowns and slip_known
-        if self.steady_start:
-            # an unknown yaw rate with no unknown sideslip: the vehicle enters the horizon in steady motion,
-            # its lateral and yaw accelerations zero under the initial inputs (no free initial transient)
-            A = ca.DM(control_map(self.profiles)) if nc else None
-            u_first = ca.mtimes(A, C[:, 0]) + ufix[:, 0] if nc else ufix[:, 0]
-            params_p = self.structure.params()
-            p_first = ca.vertcat(*[th[self.theta.index(f)] if f in self.theta else pfix[i]
-                                   for i, f in enumerate(params_p.fields)])
-            vdot, rdot = _lateral_and_yaw_acceleration(self.structure)(x0, u_first, p_first)
-            g_init += [vdot / 9.80665, rdot]
-            if speed_known:
-                g_init.append((ca.sqrt(u0**2 + v0**2) - init[4]) / sx[IX["u_mps"], 0])
-        elif speed_known and slip_known:
+        if speed_known and slip_known:
             g_init += [(u0 - init[4] * ca.cos(init[5])) / sx[IX["u_mps"], 0],
                        (v0 - init[4] * ca.sin(init[5])) / sx[IX["u_mps"], 0]]
         elif slip_known:
