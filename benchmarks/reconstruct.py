@@ -268,7 +268,7 @@ def _run(args, counts: tuple[int, ...]) -> int:
         print(f"{n:>9} {s:>8.3f} {part(b['jac_g']):>15} {b['jac_g_calls']:>11.0f} {_fmt(per_call, '.3f'):>12} "
               f"{part(other):>15} {part(b['ipopt_internal']):>15} {part(b['outside']):>15}")
     print("  jac_g: constraint Jacobian (the compiled interval Jacobians, mapped over the intervals); other NLP fns: "
-          "f, g, grad_f, hess_l (Gauss-Newton); IPOPT itself: the rest of the solver calls (KKT factorisations, "
+          "f, g, grad_f, hess_l (the exact Hessian: the compiled interval Hessians, threaded); IPOPT itself: the rest of the solver calls (KKT factorisations, "
           "line search); outside IPOPT: building the stage vectors in Python between the stages")
 
     # ------------------------------------------------------------------------------ last line
