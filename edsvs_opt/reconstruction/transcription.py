@@ -281,7 +281,8 @@ class Transcription:
             mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
             mu.append(ca.reshape(lam_g[k_path + 4 * N * M:k_path + 6 * N * M], 2, N * M) if self.sloped
                       else ca.MX(2, N * M))
-            blocks = self.hess_phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end, ca.vertcat(*mu))
+            blocks = self.hess_phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end,
+                                                             ca.vertcat(*mu))
             nd = NX + 2 * nc + len(self.theta)
             P = self._decision_selection(nd)
             BD = ca.diagcat(*[blocks[:, k * nd:(k + 1) * nd] for k in range(N)])
