@@ -11,7 +11,8 @@ state are simulated (the user's prior), their speed matched to the first EDR sam
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -191,7 +192,7 @@ reaches this share of mu_peak g: tires at their limit, where a car may lock, yaw
 the motion is a rolling one that the track's guess follows."""
 
 
-def evidence_misfit(problem: Problem, res: "object") -> float:
+def evidence_misfit(problem: Problem, res: object) -> float:
     """Sum of squared residuals (sigma units) of a simulated motion against the evidence: track
     positions, EDR speeds and the rest pose (states held after the run ends)."""
     ev, T = problem.evidence, problem.reconstruction.horizon_s
@@ -237,7 +238,7 @@ def _observation_count(problem: Problem) -> int:
     return max(n, 1)
 
 
-def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Table], init) -> "object | None":
+def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Table], init) -> object | None:
     """The exact model from ``init`` with the profiles' tables (``tables[profile.name]``), or None if the
     run leaves the model (lift-off, excessive roll)."""
     from ..simulate import simulate
@@ -263,6 +264,71 @@ def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Tabl
     return res if res.termination in ("end_time", "at_rest") else None
 
 
+HYPOTHESIS_REFINED = 3
+"""The best few grid hypotheses refined by :func:`_refine` before the best of all is chosen."""
+REFINE_STEPS = (math.radians(1.5), 0.08, 0.08, 1.0, math.radians(3.0))
+"""First steps of the refinement: steer step (rad), steer onset (s), each locked axle's lag (s), initial
+speed (m/s), initial heading (rad); halved when no step helps, down to an eighth."""
+REFINE_EVALUATIONS = 120
+"""Simulations per refined hypothesis, at most."""
+
+
+@dataclass(frozen=True)
+class _Hypothesis:
+    """A steer step ``delta`` (rad) from ``onset`` (s) over 0.2 s, each brake profile locked (1) or off
+    (0) from ``onset + lag``, from the track's initial state changed by ``dv`` (m/s) and ``dpsi`` (rad)."""
+
+    delta: float
+    onset: float
+    levels: tuple[float, ...]
+    lags: tuple[float, ...]
+    dv: float = 0.0
+    dpsi: float = 0.0
+
+    def tables(self, steer: Profile | None, brakes: list[Profile]) -> dict[str, Table]:
+        delta = float(np.clip(self.delta, steer.lower, steer.upper)) if steer is not None else 0.0
+        out = {"steer": Table((self.onset, self.onset + 0.2), (0.0, delta))}
+        for p, b, lag in zip(brakes, self.levels, self.lags):
+            out[p.name] = Table((self.onset + lag, self.onset + lag + 0.05), (0.0, b))
+        return out
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.delta, self.onset, *self.lags, self.dv, self.dpsi])
+
+    def with_vector(self, v: np.ndarray) -> _Hypothesis:
+        n = len(self.lags)
+        return replace(self, delta=float(v[0]), onset=float(max(v[1], 0.0)),
+                       lags=tuple(float(max(x, 0.02)) for x in v[2:2 + n]), dv=float(v[2 + n]),
+                       dpsi=float(v[3 + n]))
+
+
+def _refine(score: Callable[[_Hypothesis], float], hyp: _Hypothesis, misfit: float) -> tuple[_Hypothesis, float]:
+    """A compass search from ``hyp`` over its continuous parameters (a locked axle's lag only where it
+    locks): each coordinate stepped both ways, the steps halved when none helps."""
+    n = len(hyp.lags)
+    steps = np.array([REFINE_STEPS[0], REFINE_STEPS[1], *[REFINE_STEPS[2] * (b > 0) for b in hyp.levels],
+                      REFINE_STEPS[3], REFINE_STEPS[4]])
+    floor = steps / 8
+    best, best_v, evals = hyp, hyp.vector(), 0
+    while evals < REFINE_EVALUATIONS and np.any((steps >= floor) & (steps > 0)):
+        improved = False
+        for k in range(2 + n + 2):
+            if steps[k] <= 0 or steps[k] < floor[k]:
+                continue
+            for sgn in (1.0, -1.0):
+                v = best_v.copy()
+                v[k] += sgn * steps[k]
+                cand = best.with_vector(v)
+                m = score(cand)
+                evals += 1
+                if m < misfit:
+                    best, best_v, misfit, improved = cand, cand.vector(), m, True
+                    break
+        if not improved:
+            steps = steps / 2
+    return best, misfit
+
+
 def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
                      controls: np.ndarray, nodes: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """A start for loss of control: the best of a few simulated hypotheses, or the track's guess.
@@ -272,9 +338,11 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
     unknown and the track shows the tires at their limit (:data:`FRICTION_LIMIT_SHARE`), the exact
     model is run from the track's initial state with a steer step (size and onset
     from :data:`HYPOTHESIS_STEER_DEG`, :data:`HYPOTHESIS_ONSETS_S`) and each axle's brake off or locked
-    soon after; the hypothesis whose motion best fits the evidence (:func:`evidence_misfit`) is the
-    start when it fits clearly better (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs
-    and fits at all (:data:`HYPOTHESIS_RMS_SIGMA`).
+    soon after; the best few (:data:`HYPOTHESIS_REFINED`) are refined by a compass search over the
+    step, the onsets and the initial speed and heading (:func:`_refine`). The hypothesis whose motion
+    best fits the evidence (:func:`evidence_misfit`) is the start when it fits clearly better
+    (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs and fits at all
+    (:data:`HYPOTHESIS_RMS_SIGMA`).
     """
     names = [p.name for p in profiles]
     brakes = [p for p in profiles if p.name.startswith("brake") and p.unit == "1"]
@@ -291,27 +359,34 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
     base = _run(problem, profiles, {p.name: Table(tuple(nodes), tuple(controls[j])) for j, p in enumerate(profiles)},
                 replace(init, yaw_rate_radps=x0["r_radps"]))
     base_misfit = evidence_misfit(problem, base) if base is not None else math.inf
-    best, best_misfit, best_tables = None, base_misfit * HYPOTHESIS_MARGIN, None
     steer = next((p for p in profiles if p.name == "steer"), None)
+    runs: dict[_Hypothesis, object | None] = {}
+
+    def run(h: _Hypothesis) -> object | None:
+        if h not in runs:
+            runs[h] = _run(problem, profiles, h.tables(steer, brakes),
+                           replace(init, speed_mps=max(init.speed_mps + h.dv, 0.5), heading_rad=init.heading_rad + h.dpsi))
+        return runs[h]
+
+    def score(h: _Hypothesis) -> float:
+        res = run(h)
+        return evidence_misfit(problem, res) if res is not None else math.inf
+
     levels = [(0.0,) * len(brakes)] + [tuple(float(b) for b in np.binary_repr(k, len(brakes))) for k in
                                        range(1, 2 ** len(brakes))]
-    for deg in HYPOTHESIS_STEER_DEG if steer is not None else (0.0,):
-        delta = float(np.clip(math.radians(deg), steer.lower, steer.upper)) if steer is not None else 0.0
-        for ts in HYPOTHESIS_ONSETS_S:
-            for lag in (0.1, 0.3):
-                for lv in levels:
-                    tables = {"steer": Table((ts, ts + 0.2), (0.0, delta))}
-                    tables |= {p.name: Table((ts + lag, ts + lag + 0.05), (0.0, b)) for p, b in zip(brakes, lv)}
-                    res = _run(problem, profiles, tables, init)
-                    if res is None:
-                        continue
-                    m = evidence_misfit(problem, res)
-                    if m < best_misfit:
-                        best, best_misfit, best_tables = res, m, tables
-    if best is None or best_misfit > HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem):
+    grid = [(_Hypothesis(math.radians(deg), ts, lv, (lag,) * len(brakes)), 0.0)
+            for deg in (HYPOTHESIS_STEER_DEG if steer is not None else (0.0,))
+            for ts in HYPOTHESIS_ONSETS_S for lag in (0.1, 0.3) for lv in levels]
+    scored = sorted(((score(h), i, h) for i, (h, _) in enumerate(grid)), key=lambda t: (t[0], t[1]))
+    finalists = [(h, m) for m, _, h in scored[:HYPOTHESIS_REFINED] if math.isfinite(m)]
+    refined = [_refine(score, h, m) for h, m in finalists]
+    best, best_misfit = min(refined, key=lambda t: t[1], default=(None, math.inf))
+    if (best is None or best_misfit >= base_misfit * HYPOTHESIS_MARGIN
+            or best_misfit > HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem)):
         return states, controls
-    out = {f: np.interp(nodes, best.time_s, best.state(f)) for f in STATES.fields}
+    res, tables = run(best), best.tables(steer, brakes)
+    out = {f: np.interp(nodes, res.time_s, res.state(f)) for f in STATES.fields}
     out["a_long"] = np.gradient(out["u_mps"], nodes)
-    C = np.stack([np.clip(best_tables.get(n, Table.constant(0.0))(nodes), p.lower, p.upper)
+    C = np.stack([np.clip(tables.get(n, Table.constant(0.0))(nodes), p.lower, p.upper)
                   for n, p in zip(names, profiles)])
     return out, C
