@@ -4,23 +4,27 @@
 ``trajectory.csv``, ``tire_marks.csv``, ``summary.json`` and ``trajectory.png`` into DIR.
 ``edsvs-opt reconstruct PROBLEM.toml --out DIR`` solves a reconstruction and writes ``inputs.csv``,
 ``trajectory.csv`` (the exact replay), ``summary.json`` and ``reconstruction.png``; a failed solve
-writes its diagnostics and exits with status 3. Bad input prints one line naming the key and value,
-exits with status 2 and writes nothing.
+writes its diagnostics and exits with status 3. Bad input (including an ``--out`` that cannot be
+written, checked before the run) prints one line naming the key and value, exits with status 2 and
+writes nothing. Warnings are one line each; a failure to write the outputs (a full disk) is one line
+and exit status 1, the previous outputs untouched.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 from typing import Sequence
 
-from .errors import InputError
+from .errors import InputError, one_line
 from .layout import WHEELS
 from .units import display
 
 EXIT_INPUT_ERROR = 2
 EXIT_RUN_FAILED = 3
+EXIT_WRITE_FAILED = 1
 
 
 def simulation_report(result: object) -> str:
@@ -49,8 +53,10 @@ def simulation_report(result: object) -> str:
 
 def _simulate(args: argparse.Namespace) -> int:
     from .loader import load_problem
+    from .outputs import check_out_dir
     from .simulate import simulate
 
+    check_out_dir(args.out)
     problem = load_problem(args.problem)
     if problem.reconstruction is not None:
         print("note: a reconstruction problem: this runs its starting values ([initial] and the driver tables), "
@@ -95,8 +101,12 @@ def reconstruction_report(rec: object) -> str:
 
 def _reconstruct(args: argparse.Namespace) -> int:
     from .loader import load_problem
+    from .outputs import check_out_dir, check_out_file
     from .reconstruction import reconstruct
 
+    check_out_dir(args.out)
+    if args.write_problem is not None:
+        check_out_file(args.write_problem, "--write-problem")
     problem = load_problem(args.problem)
     if problem.reconstruction is None:
         raise InputError(f"{args.problem}: no [reconstruction] section; expected a reconstruction problem "
@@ -143,11 +153,24 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``edsvs-opt``; returns the exit status."""
     args = parser().parse_args(argv)
-    try:
-        return args.run(args)
-    except InputError as exc:
-        print(f"edsvs-opt: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT_ERROR
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return args.run(args)
+        except InputError as exc:
+            print(f"edsvs-opt: error: {one_line(str(exc))}", file=sys.stderr)
+            return EXIT_INPUT_ERROR
+        except OSError as exc:  # writing the outputs (a full disk): the previous set is untouched
+            where = f" {one_line(exc.filename)!r}" if isinstance(exc.filename, str) else ""
+            print(f"edsvs-opt: error: cannot write the outputs{where}: {one_line(exc.strerror or str(exc))}; "
+                  f"nothing of this run was written", file=sys.stderr)
+            return EXIT_WRITE_FAILED
+
+
+def _show_warning(message: Warning | str, category: type, filename: str, lineno: int, file: object = None,
+                  line: str | None = None) -> None:
+    """A warning as one line on stderr: ``edsvs-opt: warning: ...``."""
+    print(f"edsvs-opt: warning: {one_line(str(message))}", file=sys.stderr)
 
 
 if __name__ == "__main__":

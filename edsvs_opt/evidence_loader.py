@@ -32,6 +32,7 @@ Rows are numbered from 1 with the header as row 1 (blank lines counted).
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -40,8 +41,19 @@ import numpy as np
 
 from .controls import DriverInputs
 from .errors import InputError
-from .evidence import BRAKE_GROUPS, HESSIANS, UNKNOWNS, Channel, EdrSpeed, Evidence, ReconstructionSettings, RestPosition, Track
-from .units import check_unit, to_si
+from .evidence import (
+    BRAKE_GROUPS,
+    HESSIANS,
+    UNKNOWNS,
+    Channel,
+    EdrSpeed,
+    Evidence,
+    ReconstructionSettings,
+    RestPosition,
+    Track,
+)
+from .files import read_text
+from .units import check_unit, finite_number, to_si
 
 if TYPE_CHECKING:  # for annotations only: the loader imports this module
     from .loader import Section
@@ -60,7 +72,7 @@ DEFAULT_EDR_OFFSET_HALF_RANGE_S = 1.0
 
 
 def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return finite_number(v)
 
 
 def _integer(sec: Section, k: str, default: int, lo: int, hi: int) -> int:
@@ -120,7 +132,7 @@ def _rate(raw: Any, kind: str, key: str) -> float:
         return float(raw)
     if isinstance(raw, str):
         try:
-            return to_si(f"({raw}) * s", kind, key)
+            return to_si(raw, kind, key, per="s")
         except InputError:
             pass
     example = "5 (1/s) or '500 %/s'" if kind == "fraction" else "'5000 N/s' or '1000 lb/s'"
@@ -210,13 +222,11 @@ class _Csv:
         key = sec.key("file")
         ref = sec.text("file")
         self.path = Path(base_dir) / ref
+        text = read_text(self.path, key, encoding="utf-8-sig", prefix=f"{key} = {ref!r}: ")
         try:
-            with open(self.path, newline="", encoding="utf-8-sig") as fh:
-                rows = [(n, [c.strip() for c in r]) for n, r in enumerate(csv.reader(fh), start=1)
-                        if any(c.strip() for c in r)]
-        except FileNotFoundError:
-            raise InputError(f"{key} = {ref!r}: file not found: {self.path}", field=key) from None
-        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            rows = [(n, [c.strip() for c in r]) for n, r in enumerate(csv.reader(io.StringIO(text, newline="")),
+                                                                      start=1) if any(c.strip() for c in r)]
+        except csv.Error as exc:
             raise InputError(f"{key} = {ref!r}: cannot read {self.path} ({exc})", field=key) from None
         if len(rows) < 2:
             raise InputError(f"{key} = {ref!r}: {self.path} has {'no header row' if not rows else 'no data rows'}; "

@@ -7,25 +7,31 @@ values raise :class:`InputError` naming the key path and the value. The schema i
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
 from .controls import DriverInputs, Table
-from .errors import InputError
+from .errors import InputError, InputWarning, unknown_key
 from .evidence_loader import _evidence, _reconstruction
+from .files import read_text
 from .layout import WHEELS
 from .model import DEFAULT_LOAD_ITERATIONS
 from .problem import InitialState, Problem, SimulationControls
 from .surface import Surface
-from .units import check_unit, slope_to_si, to_si
+from .units import check_unit, finite_number, shown, slope_to_si, to_si
 from .vehicle import RolloffTable, Tire, Vehicle, Wheels
 
 LIBRARY = Path(__file__).resolve().parents[1] / "problems" / "vehicles"
 """The vehicle library shipped with the repository."""
 
 _REQUIRED = object()
+
+DEFAULT_END_TIME_S = 10.0
+"""``simulation.end_time`` when the problem has no ``[simulation]`` table."""
 
 
 class Section:
@@ -47,9 +53,19 @@ class Section:
         self.used.add(k)
         if k not in self.data:
             if default is _REQUIRED:
+                typo = self.misspelt(k)
+                if typo is not None:  # 'speeed' given for 'speed': the unknown key is the mistake
+                    raise unknown_key(self.key(typo), typo, self.used | {k})
                 raise InputError(f"{self.key(k)}: missing required key", field=self.key(k))
             return default
         return self.data[k]
+
+    def misspelt(self, k: str) -> str | None:
+        """A key of the table, not (yet) asked for, that looks like a misspelling of ``k`` (one letter off:
+        close enough that no two keys of one table are as close)."""
+        others = [str(x) for x in self.data if x not in self.used]
+        hit = difflib.get_close_matches(k, others, n=1, cutoff=0.8)
+        return hit[0] if hit else None
 
     def quantity(self, k: str, kind: str, default: Any = _REQUIRED) -> float:
         v = self.raw(k, default)
@@ -57,9 +73,9 @@ class Section:
 
     def number(self, k: str, default: Any = _REQUIRED, lo: float = -math.inf, hi: float = math.inf) -> float:
         v = self.raw(k, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+        if not finite_number(v) or not (lo <= v <= hi):
             rng = "" if math.isinf(lo) and math.isinf(hi) else f" in [{lo:g}, {hi:g}]"
-            raise InputError(f"{self.key(k)} = {v!r}: expected a number{rng}", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected a finite number{rng}", field=self.key(k))
         return float(v)
 
     def text(self, k: str, default: Any = _REQUIRED, choices: tuple[str, ...] | None = None) -> str:
@@ -82,18 +98,74 @@ class Section:
     def done(self) -> None:
         extra = sorted(set(self.data) - self.used)
         if extra:
-            valid = ", ".join(sorted(self.used))
-            raise InputError(f"{self.key(extra[0])}: unknown key (valid keys here: {valid})", field=self.key(extra[0]))
+            raise unknown_key(self.key(extra[0]), extra[0], self.used)
+
+
+MAX_DEPTH = 16
+"""Deepest nesting of tables and arrays a problem or vehicle file may hold (real files need 4)."""
+
+MAX_TOML_BYTES = 5_000_000
+"""Largest problem or vehicle file read."""
+
+
+def _depth(data: Any) -> int:
+    """Nesting depth of parsed TOML (tables and arrays), without recursion."""
+    deepest, todo = 0, [(data, 1)]
+    while todo:
+        node, d = todo.pop()
+        deepest = max(deepest, d)
+        if d <= MAX_DEPTH:
+            todo += [(v, d + 1) for v in (node.values() if isinstance(node, dict) else node)
+                     if isinstance(v, (dict, list))]
+    return deepest
+
+
+def _duplicate_key(text: str) -> str:
+    """The key of the first line at which ``text`` redefines a value (``vehicle.mass``, line 38)."""
+    lines = text.splitlines(keepends=True)
+    lo, hi = 1, len(lines)  # the shortest prefix that fails so holds the duplicate in its last line
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            tomllib.loads("".join(lines[:mid]))
+            lo = mid + 1
+        except (tomllib.TOMLDecodeError, RecursionError, ValueError) as exc:
+            if "overwrite" in str(exc):
+                hi = mid
+            else:
+                lo = mid + 1
+    line = lines[lo - 1] if lines else ""
+    key = line.split("=", 1)[0].strip() if "=" in line else line.strip()
+    table = next((h.strip().strip("[]").strip() for h in reversed(lines[:lo - 1]) if h.lstrip().startswith("[")), "")
+    return f"{table + '.' if table else ''}{key}, line {lo}"
 
 
 def read_toml(path: Path) -> dict:
+    """The parsed TOML file ``path``: a regular UTF-8 file, valid TOML, at most :data:`MAX_DEPTH` deep.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it (a duplicated key by its name and line).
+    """
+    text = read_text(path, str(path), limit=MAX_TOML_BYTES)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"file not found: {path}", field=str(path)) from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        if "overwrite a value" in str(exc):
+            raise InputError(f"{path}: duplicate key {_duplicate_key(text)}; expected each key once",
+                             field=str(path)) from None
         raise InputError(f"{path}: not valid TOML ({exc})", field=str(path)) from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid TOML (nested too deeply; expected at most {MAX_DEPTH} levels)",
+                         field=str(path)) from None
+    except ValueError:  # an integer of more than 4300 digits (Python's limit of int(str))
+        raise InputError(f"{path}: not valid TOML (an integer of more than 4300 digits); expected a finite number",
+                         field=str(path)) from None
+    if _depth(data) > MAX_DEPTH:
+        raise InputError(f"{path}: nested too deeply; expected at most {MAX_DEPTH} levels of tables and arrays",
+                         field=str(path))
+    return data
 
 
 # ----------------------------------------------------------------------------------------------- vehicle
@@ -134,7 +206,7 @@ def vehicle_from_dict(data: dict, where: str = "vehicle") -> Vehicle:
         for k in merged:
             if k not in TIRE_KEYS:
                 src = f"tires.{w}" if k in tires.data.get(w, {}) else f"tires.{'front' if w[1] == 'f' else 'rear'}"
-                raise InputError(f"{src}.{k}: unknown key (valid keys here: {', '.join(TIRE_KEYS)})", field=f"{src}.{k}")
+                raise unknown_key(f"{src}.{k}", k, TIRE_KEYS)
         per[w] = _tire(Section(merged, f"tires.{w}"), f"tires.{w}")
     tires.done()
     rolloff = RolloffTable()
@@ -169,8 +241,8 @@ def vehicle_from_dict(data: dict, where: str = "vehicle") -> Vehicle:
 
 def _numbers(sec: Section, k: str) -> list[float]:
     v = sec.raw(k)
-    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise InputError(f"{sec.key(k)} = {v!r}: expected a list of numbers", field=sec.key(k))
+    if not isinstance(v, list) or not all(finite_number(x) for x in v):
+        raise InputError(f"{sec.key(k)} = {shown(v)}: expected a list of finite numbers", field=sec.key(k))
     return v
 
 
@@ -197,9 +269,8 @@ def _table(sec: Section, index_kind: str, index_unit: str, value: Callable[[Any,
     at, vals = [], []
     for i, row in enumerate(pts):
         f = f"{sec.key('points')}[{i}]"
-        if not (isinstance(row, list) and len(row) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                               for x in row)):
-            raise InputError(f"{f} = {row!r}: expected a row [index, value] of two numbers", field=f)
+        if not (isinstance(row, list) and len(row) == 2 and all(finite_number(x) for x in row)):
+            raise InputError(f"{f} = {shown(row)}: expected a row [index, value] of two finite numbers", field=f)
         at.append(to_si(f"{row[0]} {index_unit}", index_kind, f))
         vals.append(value(row[1], f))
     return Table(tuple(at), tuple(vals), where=sec.path)
@@ -308,6 +379,21 @@ def _in_given_units(exc: InputError, path: Path) -> InputError:
     return InputError(f"{field} = {raw!r} ({value}): {tail}", field=field)
 
 
+def _warn_unused_by_reconstruction(sec: Section, sim: SimulationControls, step_s: float) -> None:
+    """One warning per ``[simulation]`` key that a reconstruction does not use: its step is
+    horizon / (intervals * substeps), its rows are every step."""
+    if "timestep" in sec.data and not math.isclose(sim.timestep_s, step_s, rel_tol=1e-9):
+        warnings.warn(InputWarning(
+            f"simulation.timestep = {shown(sec.data['timestep'])}: not used by 'edsvs-opt reconstruct', whose step "
+            f"is horizon / (intervals * substeps) = {step_s:g} s; it sets the step of 'edsvs-opt simulate' only"),
+            stacklevel=3)
+    if "output_interval" in sec.data:
+        warnings.warn(InputWarning(
+            f"simulation.output_interval = {shown(sec.data['output_interval'])}: not used by 'edsvs-opt "
+            f"reconstruct', which writes a row per step ({step_s:g} s); it applies to 'edsvs-opt simulate' only"),
+            stacklevel=3)
+
+
 def _load_problem(path: Path) -> Problem:
     top = Section(read_toml(path), "")
     meta = top.sub("problem", {})
@@ -353,7 +439,8 @@ def _load_problem(path: Path) -> Problem:
 
     driver = _driver(top.sub("driver"), vehicle) if top.has("driver") else DriverInputs()
 
-    s = top.sub("simulation", {})  # its end_time is required
+    given = "simulation" in top.data  # without the table every default applies; in it, end_time is required
+    s = top.sub("simulation", {})
     li = s.raw("load_iterations", DEFAULT_LOAD_ITERATIONS)
     if isinstance(li, bool) or not isinstance(li, int):
         raise InputError(f"simulation.load_iterations = {li!r}: expected an integer 1..50",
@@ -361,7 +448,7 @@ def _load_problem(path: Path) -> Problem:
     sim = SimulationControls(
         timestep_s=s.quantity("timestep", "time", "1 ms"),
         output_interval_s=s.quantity("output_interval", "time", "10 ms"),
-        end_time_s=s.quantity("end_time", "time"),
+        end_time_s=s.quantity("end_time", "time", _REQUIRED if given else f"{DEFAULT_END_TIME_S:g} s"),
         rest_speed_mps=s.quantity("rest_speed", "speed", "0.02 m/s"),
         load_iterations=li,
     )
@@ -378,6 +465,7 @@ def _load_problem(path: Path) -> Problem:
         reconstruction = _reconstruction(top.sub("reconstruction"), sim.end_time_s, driver)
         evidence = _evidence(top.sub("evidence"), path.parent, reconstruction)
         reconstruction = reconstruction.with_pose_defaults(evidence)
+        _warn_unused_by_reconstruction(s, sim, reconstruction.timestep_s)
     top.done()
     return Problem(name=name, vehicle=vehicle, surface=surface, initial=initial, driver=driver, simulation=sim,
                    units=units, path=path, evidence=evidence, reconstruction=reconstruction)

@@ -227,7 +227,7 @@ def plot_simulation(result: Any, *, outlines_every_s: float | None = None, units
     gs = fig.add_gridspec(3, 2, width_ratios=[2.0, 1.0])
     _path_panel(fig.add_subplot(gs[:, 0]), result, outlines_every_s)
     _time_panels(fig, gs, result, system)
-    fig.suptitle(_title(result), fontsize=11)
+    fig.suptitle(_title(result), fontsize=11, parse_math=False)  # names are text, never math
     return fig
 
 
@@ -262,5 +262,5 @@ def plot_tire_forces(result: Any, *, units: str | None = None) -> Figure:
                         for w in WHEELS], fontsize=8, ncols=4, loc="outside lower center")
     for ax in (ax_z, ax_y):
         ax.grid(True, lw=0.5, alpha=0.4)
-    fig.suptitle(_title(result), fontsize=11)
+    fig.suptitle(_title(result), fontsize=11, parse_math=False)  # names are text, never math
     return fig

@@ -286,5 +286,5 @@ def plot_reconstruction(rec: Any, *, units: str | None = None) -> Figure:
         pad = 0.02 * float(fit["t"][-1] - fit["t"][0])
         right[0].set_xlim(fit["t"][0] - pad, fit["t"][-1] + pad)
     right[-1].set_xlabel("time (s)")
-    fig.suptitle(_title(rec, summary, system), fontsize=11)
+    fig.suptitle(_title(rec, summary, system), fontsize=11, parse_math=False)  # names are text, never math
     return fig

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEELS, Layout
+from .outputs import figure_writer, text_writer, umask, write_set
 from .surface import G_MPS2
 
 TERMINATIONS = {
@@ -55,19 +56,17 @@ def tire_marks(vehicle: Any, t: np.ndarray, X: np.ndarray, Y: np.ndarray, thin: 
     return marks
 
 
-def atomic_savefig(fig: Any, path: Path) -> None:
-    """Save a figure under a temporary name and rename it: no half-written PNG."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
-    os.close(fd)
-    fig.savefig(tmp, dpi=120)
-    os.replace(tmp, path)
-
-
 def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` under a temporary name and rename it (the file's mode by the umask)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-    with os.fdopen(fd, "w", newline="") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    try:
+        os.chmod(tmp, 0o666 & ~umask())
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 TRAJECTORY_COLUMNS = (
@@ -205,22 +204,19 @@ class SimulationResult:
     def write(self, out_dir: str | Path, plot: bool = True) -> dict[str, Path]:
         """Write trajectory.csv, tire_marks.csv, summary.json (and trajectory.png) into ``out_dir``.
 
-        Every file is written to a temporary name and renamed, so a failure leaves no half file.
+        The files are written as one set (:func:`~edsvs_opt.outputs.write_set`): a failure leaves the
+        previous set untouched and nothing of this one.
         """
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        paths = {"trajectory": out / "trajectory.csv", "tire_marks": out / "tire_marks.csv",
-                 "summary": out / "summary.json"}
-        texts = {"trajectory": _csv(self.columns()), "tire_marks": self._marks_csv(),
-                 "summary": json.dumps(self.summary(), indent=2, allow_nan=False) + "\n"}
+        files = {"trajectory.csv": text_writer(_csv(self.columns())), "tire_marks.csv": text_writer(self._marks_csv()),
+                 "summary.json": text_writer(json.dumps(self.summary(), indent=2, allow_nan=False) + "\n")}
         if plot:
             from .plot import plot_simulation  # figures sit downstream of results
 
-            paths["plot"] = out / "trajectory.png"
-            atomic_savefig(plot_simulation(self), paths["plot"])
-        for k, text in texts.items():
-            _atomic_write(paths[k], text)
-        return paths
+            files["trajectory.png"] = figure_writer(lambda: plot_simulation(self))
+        paths = write_set(out_dir, files)
+        keys = {"trajectory.csv": "trajectory", "tire_marks.csv": "tire_marks", "summary.json": "summary",
+                "trajectory.png": "plot"}
+        return {keys[name]: path for name, path in paths.items()}
 
     def _marks_csv(self) -> str:
         rows = {"wheel": [], "mark": [], "time_s": [], "x_m": [], "y_m": []}

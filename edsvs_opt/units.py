@@ -10,6 +10,7 @@ how the pound-force is defined (and a weight where a mass is expected, "3500 lbf
 from __future__ import annotations
 
 import math
+import re
 from functools import lru_cache
 from typing import Any
 
@@ -74,17 +75,71 @@ def registry() -> Any:
         return pint.UnitRegistry()
 
 
-def to_si(value: Any, kind: str, field: str) -> float:
+NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+_NAME = r"(?:[^\W\d]\w*|°)"
+_FACTOR = rf"{_NAME}(?:\s*(?:\*\*|\^)\s*[+-]?\d{{1,2}})?"
+UNIT = rf"(?:%(?:\s*/\s*{_FACTOR})*|{_FACTOR}(?:\s*[*/]\s*{_FACTOR}|\s+{_FACTOR})*)"
+"""A unit as a quantity string may write it: names joined by ``*``, ``/`` or a space, each with an
+optional small integer power (``lb*ft*s^2``, ``m/s**2``), or a percent (``%``, ``%/s``); no numbers,
+no parentheses."""
+
+_QUANTITY = re.compile(rf"\s*({NUMBER})\s*({UNIT})?\s*")
+_UNIT_ONLY = re.compile(rf"\s*(?:{UNIT})?\s*")  # empty: plain numbers (a fraction)
+
+MAX_SHOWN = 60
+"""Longest echo of a value in a message (a longer one is cut in its middle)."""
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` for a message, cut to :data:`MAX_SHOWN` characters."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # a very deep list; an int too long to print
+        text = f"<{type(value).__name__}>"
+    if len(text) > MAX_SHOWN:
+        text = f"{text[:MAX_SHOWN // 2 - 2]}...{text[-(MAX_SHOWN // 2 - 2):]} ({len(text)} characters)"
+    return text
+
+
+def finite_number(value: Any) -> bool:
+    """True for an int or float (not a bool) that is finite as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:  # an integer beyond the float range
+        return False
+
+
+def _parse(text: str, field: str, expected: str) -> Any:
+    """The pint Quantity of a quantity string: a number and an optional unit, nothing else."""
+    m = _QUANTITY.fullmatch(text)
+    if m is None:
+        raise InputError(f"{field} = {shown(text)}: not a quantity (a number and a unit, nothing else); {expected}",
+                         field=field)
+    number, unit = m.group(1), (m.group(2) or "").strip()
+    magnitude = float(number)  # never overflows: a huge literal is inf, refused below
+    try:
+        return registry().Quantity(magnitude, unit) if unit else registry().Quantity(magnitude)
+    except Exception:  # pint raises several types for an unknown unit; all mean "not a quantity"  # noqa: BLE001
+        raise InputError(f"{field} = {shown(text)}: not a quantity (unknown unit {unit!r}); {expected}",
+                         field=field) from None
+
+
+def to_si(value: Any, kind: str, field: str, *, per: str | None = None) -> float:
     """Convert a user value to SI.
 
     Parameters
     ----------
     value : str or number
-        A quantity string with unit, or a plain number meaning SI.
+        A quantity string (a number and a unit: ``"45 mph"``), or a plain number meaning SI.
     kind : str
         One of :data:`KINDS`.
     field : str
         The key path, for error messages (``vehicle.mass``).
+    per : str, keyword-only
+        For a value that is a rate per this unit (``"s"``): the quantity string times one of it is
+        converted (``"500 %/s"`` to the fraction 5). A plain number is returned as it is.
 
     Returns
     -------
@@ -95,48 +150,50 @@ def to_si(value: Any, kind: str, field: str) -> float:
         raise ValueError(f"unknown quantity kind {kind!r}")
     expected = f"expected {kind_name(kind)} such as {EXAMPLES[kind]}"
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise InputError(f"{field} = {value!r}: {expected}", field=field)
+        raise InputError(f"{field} = {shown(value)}: {expected}", field=field)
     if not isinstance(value, str):
-        out = float(value)
-    else:
-        ureg = registry()
-        import pint
+        if not finite_number(value):
+            raise InputError(f"{field} = {shown(value)}: not a finite number; {expected}", field=field)
+        return float(value)
+    ureg = registry()
+    import pint
 
-        try:
-            q = ureg.Quantity(value.strip())
-            float(q.magnitude)
-        except Exception:  # pint's parser raises many types on a typo; all mean "not a quantity"
-            raise InputError(f"{field} = {value!r}: not a quantity; {expected}", field=field) from None
-        angle_power = sum(e for name, e in q.unit_items() if name in ANGLE_UNITS)
-        if angle_power != ANGLE_EXPONENT.get(kind, 0):
-            raise InputError(f"{field} = {value!r}: {expected} (the unit's angle part does not match)", field=field)
-        target = KINDS[kind]
-        try:
-            out = float(q.to(target).magnitude)
-        except pint.errors.DimensionalityError:
-            g0 = ureg.Quantity(1, "standard_gravity")
-            out = None
-            for factor, kinds in ((g0, WEIGHT_KINDS), (1 / g0, ("mass",))):
-                if kind in kinds:  # a mass where a force is expected is its weight, and back
-                    try:
-                        out = float((q * factor).to(target).magnitude)
-                    except pint.errors.DimensionalityError:
-                        out = None
-            if out is None:
-                raise InputError(f"{field} = {value!r}: has units of {q.dimensionality}, {expected}", field=field)
+    q = _parse(value, field, expected)
+    if per is not None:
+        q = q * ureg.Quantity(1.0, per)
+    angle_power = sum(e for name, e in q.unit_items() if name in ANGLE_UNITS)
+    if angle_power != ANGLE_EXPONENT.get(kind, 0):
+        raise InputError(f"{field} = {shown(value)}: {expected} (the unit's angle part does not match)", field=field)
+    target = KINDS[kind]
+    try:
+        out = float(q.to(target).magnitude)
+    except pint.errors.DimensionalityError:
+        g0 = ureg.Quantity(1, "standard_gravity")
+        out = None
+        for factor, kinds in ((g0, WEIGHT_KINDS), (1 / g0, ("mass",))):
+            if kind in kinds:  # a mass where a force is expected is its weight, and back
+                try:
+                    out = float((q * factor).to(target).magnitude)
+                except pint.errors.DimensionalityError:
+                    out = None
+        if out is None:
+            raise InputError(f"{field} = {shown(value)}: has units of {q.dimensionality}, {expected}", field=field)
     if not math.isfinite(out):
-        raise InputError(f"{field} = {value!r}: expected a finite value, {expected}", field=field)
+        raise InputError(f"{field} = {shown(value)}: not a finite number; {expected}", field=field)
     return out
 
 
 def check_unit(unit: Any, kind: str, field: str) -> None:
     """Refuse a table's unit string that is not a unit of ``kind``, naming the field and the unit."""
     if not isinstance(unit, str):
-        raise InputError(f"{field} = {unit!r}: expected a unit string of {kind_name(kind)}", field=field)
+        raise InputError(f"{field} = {shown(unit)}: expected a unit string of {kind_name(kind)}", field=field)
+    if not _UNIT_ONLY.fullmatch(unit):
+        raise InputError(f"{field} = {shown(unit)}: not a unit (a unit alone, no number); expected a unit of "
+                         f"{kind_name(kind)}, examples {EXAMPLES[kind]}", field=field)
     try:
         to_si(f"1 {unit}", kind, field)
     except InputError:
-        raise InputError(f"{field} = {unit!r}: not a unit of {kind_name(kind)}; examples {EXAMPLES[kind]}",
+        raise InputError(f"{field} = {shown(unit)}: not a unit of {kind_name(kind)}; examples {EXAMPLES[kind]}",
                          field=field) from None
 
 

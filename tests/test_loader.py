@@ -519,9 +519,15 @@ def test_missing_required_keys(tmp_path, key, make):
     assert str(e).startswith(key) and "missing required key" in str(e) and e.field == key
 
 
-def test_end_time_is_required_without_a_simulation_table(tmp_path):
-    e = error(tmp_path, with_(simulation=None))
-    assert "simulation.end_time" in str(e)
+def test_simulation_table_is_optional_with_every_default(tmp_path):
+    # docs/problem-files.md: without [simulation] every default applies, end time 10 s
+    sim = load(tmp_path, with_(simulation=None)).simulation
+    assert (sim.end_time_s, sim.timestep_s, sim.output_interval_s) == (10.0, 0.001, 0.01)
+
+
+def test_end_time_is_required_in_a_simulation_table(tmp_path):
+    e = error(tmp_path, with_(simulation={"timestep": "1 ms"}))
+    assert str(e) == "simulation.end_time: missing required key"
 
 
 def test_problem_table_is_optional(tmp_path):

@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from ..layout import STATES
-from ..results import _atomic_write, _csv, atomic_savefig
+from ..outputs import figure_writer, text_writer, write_set
+from ..results import _atomic_write, _csv
 from .transcription import IX, evidence_channels
 from .uncertainty import Z95
 
@@ -315,22 +316,19 @@ class Reconstruction:
         return path
 
     def write(self, out_dir: str | Path, plot: bool = True) -> dict[str, Path]:
-        """Write inputs.csv, trajectory.csv (the exact replay), summary.json and reconstruction.png."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        texts = {"inputs": (out / "inputs.csv", _csv(self.input_columns())),
-                 "summary": (out / "summary.json", json.dumps(_finite(self.summary()), indent=2) + "\n")}
+        """Write inputs.csv, trajectory.csv (the exact replay), summary.json and reconstruction.png, as one set
+        (:func:`~edsvs_opt.outputs.write_set`: whole or absent, the previous set untouched on failure)."""
+        files = {"inputs.csv": text_writer(_csv(self.input_columns())),
+                 "summary.json": text_writer(json.dumps(_finite(self.summary()), indent=2) + "\n")}
         if self.replay is not None:
-            texts["trajectory"] = (out / "trajectory.csv", _csv(self.replay.columns()))
-        paths = {k: v[0] for k, v in texts.items()}
+            files["trajectory.csv"] = text_writer(_csv(self.replay.columns()))
         if plot:
             from ..plot import plot_reconstruction
 
-            paths["plot"] = out / "reconstruction.png"
-            atomic_savefig(plot_reconstruction(self), paths["plot"])
-        for path, text in texts.values():
-            _atomic_write(path, text)
-        return paths
+            files["reconstruction.png"] = figure_writer(lambda: plot_reconstruction(self))
+        keys = {"inputs.csv": "inputs", "summary.json": "summary", "trajectory.csv": "trajectory",
+                "reconstruction.png": "plot"}
+        return {keys[name]: path for name, path in write_set(out_dir, files).items()}
 
 
 REPLAY_WARNING_M = 0.5

@@ -1,0 +1,129 @@
+"""A run's output files, written as one set: whole or absent.
+
+The files are written into a fresh folder beside the output directory, then that folder takes the
+output directory's place: a failure at any point (a full disk, a crash in a figure) leaves the old
+set as it was and nothing of the new one. Files other than a run's outputs that the user keeps in
+the output directory are carried over. Files and folders get the usual permissions (the umask),
+not the private ones of :mod:`tempfile`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from .errors import InputError
+
+OUTPUT_NAMES = frozenset({"trajectory.csv", "tire_marks.csv", "summary.json", "trajectory.png", "inputs.csv",
+                          "reconstruction.png"})
+"""Every file a run writes into ``--out`` (simulate and reconstruct): the previous set, replaced whole."""
+
+
+def umask() -> int:
+    """The process's umask (read by setting it, then restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def check_out_dir(out: str | Path, option: str = "--out") -> Path:
+    """Refuse, before any work, an output directory that cannot be written.
+
+    It must be a directory or not exist yet; its nearest existing parent must be a directory that
+    the user can write.
+
+    Raises
+    ------
+    InputError
+        Naming the option and the path.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option} = {str(out)!r}: is a file; expected a directory (new or of a previous run)",
+                         field=option)
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{option} = {str(out)!r}: {str(parent)!r} is a file; expected a directory path",
+                         field=option)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{option} = {str(out)!r}: cannot write in {str(parent)!r} (permission denied)",
+                         field=option)
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(f"{option} = {str(out)!r}: cannot write in it (permission denied)", field=option)
+    return out
+
+
+def check_out_file(path: str | Path, option: str) -> Path:
+    """Refuse, before any work, an output file that cannot be written (a directory, below a file, no
+    permission)."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option} = {str(path)!r}: is a directory; expected a file name", field=option)
+    check_out_dir(path.parent if str(path.parent) else Path("."), option)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(f"{option} = {str(path)!r}: cannot be written (permission denied)", field=option)
+    return path
+
+
+def write_set(out: str | Path, files: dict[str, Callable[[Path], None]]) -> dict[str, Path]:
+    """Write ``files`` (name -> writer of that path) as one set into the directory ``out``.
+
+    Returns
+    -------
+    dict
+        Name -> final path, in the order given.
+    """
+    out = Path(out)
+    if out.is_symlink():  # the set goes where the link points; the link stays
+        out = Path(os.path.realpath(out))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    mask = umask()
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        os.chmod(work, 0o777 & ~mask)
+        for name, write in files.items():
+            write(work / name)
+        _swap(work, out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return {name: out / name for name in files}
+
+
+def _swap(new: Path, out: Path) -> None:
+    """Put the folder ``new`` at ``out``; the user's own files in an old ``out`` move into it."""
+    if not out.exists():
+        os.rename(new, out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+    os.rmdir(old)
+    os.rename(out, old)  # from here until the next rename, out is absent: never a mix of two sets
+    try:
+        os.rename(new, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    for entry in old.iterdir():
+        if entry.name not in OUTPUT_NAMES and not (out / entry.name).exists():
+            os.rename(entry, out / entry.name)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def text_writer(text: str) -> Callable[[Path], None]:
+    """A writer of ``text`` for :func:`write_set` (inside the set's folder: no temporary name needed)."""
+    def write(path: Path) -> None:
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            fh.write(text)
+    return write
+
+
+def figure_writer(make: Callable[[], object]) -> Callable[[Path], None]:
+    """A writer of the matplotlib figure ``make()`` as a PNG."""
+    def write(path: Path) -> None:
+        make().savefig(path, dpi=120)
+    return write
