@@ -12,7 +12,6 @@ import hashlib
 import os
 import platform
 import shutil
-import subprocess
 import tempfile
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -23,7 +22,8 @@ from typing import Callable
 
 import casadi as ca
 
-from .cache import cache_dir
+from . import library_cache
+from .cache import build_dir
 from .dynamics import outputs_at_iterate
 from .integrator import distance_step_function, outputs_function, step_function
 from .model import ModelStructure
@@ -114,11 +114,11 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
-def _library_path(tag: str, cc: str, cflags: tuple[str, ...]) -> Path:
+def _library_name(tag: str, cc: str, cflags: tuple[str, ...]) -> str:
     key_text = "\n".join([source_hash(), tag, cc, " ".join(cflags), platform.machine(), platform.system(),
                           ca.__version__])
     key = hashlib.sha256(key_text.encode()).hexdigest()[:20]
-    return cache_dir() / f"edsvs_{tag}_{key}.so"
+    return f"edsvs_{tag}_{key}.so"
 
 
 def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Function]], tuple[str, ...]]]
@@ -133,34 +133,45 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
     if cc is None:
         warnings.warn("no C compiler found: running the model through CasADi's virtual machine (slower)")
         return [(make(), None) for _, _, make, _ in specs]
-    libs = [_library_path(tag, cc, cflags) for tag, _, _, cflags in specs]
-    todo = [i for i, lib in enumerate(libs) if not lib.exists()]
+    names_ = [_library_name(tag, cc, cflags) for tag, _, _, cflags in specs]
+    found = [library_cache.find(n) for n in names_]  # verified against their manifests: never a damaged dlopen
+    todo = [i for i, lib in enumerate(found) if lib is None]
+    folder = build_dir() if todo else None
+    libs = [lib if lib is not None else folder / n for lib, n in zip(found, names_)]
     made: dict[int, list[ca.Function]] = {}
     works: dict[int, Path] = {}
+    errors: dict[int, str | None] = {}
+    if folder is not None:
+        library_cache.clean_orphans(folder)
     try:
         for i in todo:
             made[i] = specs[i][2]()
-            libs[i].parent.mkdir(parents=True, exist_ok=True)
-            # a private build folder: the C file's name must be a valid CasADi name (a random temporary
-            # file name can hold '__', which CasADi refuses), and nothing half-written is ever at ``lib``
-            works[i] = Path(tempfile.mkdtemp(prefix=".build-", dir=libs[i].parent))
-            gen = ca.CodeGenerator("edsvs_model.c", {"with_header": False})
-            for f in made[i]:
-                gen.add(f)
-            gen.generate(str(works[i]) + os.sep)
-            _inline_min_max(works[i] / "edsvs_model.c")
+            try:
+                # a private build folder: the C file's name must be a valid CasADi name (a random temporary
+                # file name can hold '__', which CasADi refuses), and nothing half-written is ever at ``lib``
+                works[i] = Path(tempfile.mkdtemp(prefix=library_cache.BUILD_PREFIX, dir=folder))
+                gen = ca.CodeGenerator("edsvs_model.c", {"with_header": False})
+                for f in made[i]:
+                    gen.add(f)
+                gen.generate(str(works[i]) + os.sep)
+                _inline_min_max(works[i] / "edsvs_model.c")
+            except OSError as exc:  # a full disk, a folder gone
+                errors[i] = f"cannot write the C source: {exc.strerror or exc}"
 
         def cc_one(i: int) -> str | None:
-            w = works[i]
-            r = subprocess.run([cc, *specs[i][3], str(w / "edsvs_model.c"), "-o", str(w / "edsvs_model.so"), "-lm"],
-                               capture_output=True, text=True)
-            if r.returncode:
-                return r.stderr.strip()[:200] or f"{cc} exited with status {r.returncode}"
-            os.replace(w / "edsvs_model.so", libs[i])  # atomic: another process sees the whole library or none
-            return None
+            w = works[i]  # relative names in the build folder: the same bytes from every build
+            cmd = [shutil.which(cc) or cc, *specs[i][3], "edsvs_model.c", "-o", "edsvs_model.so", "-lm"]
+            err = library_cache.run_compiler(cmd, w)
+            if err is None:
+                try:
+                    library_cache.publish(w / "edsvs_model.so", libs[i])
+                except OSError as exc:
+                    err = f"cannot write the library: {exc.strerror or exc}"
+            return err
 
-        with ThreadPoolExecutor(max(1, len(todo))) as pool:
-            errors = dict(zip(todo, pool.map(cc_one, todo)))
+        run = [i for i in todo if i not in errors]
+        with ThreadPoolExecutor(max(1, len(run))) as pool:
+            errors |= dict(zip(run, pool.map(cc_one, run)))
     finally:
         for w in works.values():
             shutil.rmtree(w, ignore_errors=True)
@@ -169,8 +180,12 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
         if errors.get(i) is not None:  # a broken toolchain must not stop a simulation
             warnings.warn(f"compiling the model failed ({errors[i]}); using CasADi's VM")
             out.append((made[i], None))
-        else:
+            continue
+        try:
             out.append(([ca.external(n, str(libs[i])) for n in names], libs[i]))
+        except RuntimeError as exc:  # a library that matches its manifest but does not load
+            warnings.warn(f"loading {libs[i].name} failed ({' '.join(str(exc).split())[:200]}); using CasADi's VM")
+            out.append((made[i] if i in made else make(), None))
     return out
 
 

@@ -14,7 +14,7 @@ import re
 from functools import lru_cache
 from typing import Any
 
-from .cache import cache_dir
+from .cache import trusted_cache_dir, untrusted_reason
 from .errors import InputError
 
 KINDS: dict[str, str] = {
@@ -69,8 +69,11 @@ def registry() -> Any:
     """
     import pint
 
+    folder = trusted_cache_dir()  # pint's cache is a pickle: only in a directory of the user's own
+    if folder is None or ((folder / "pint").exists() and untrusted_reason(folder / "pint") is not None):
+        return pint.UnitRegistry()
     try:
-        return pint.UnitRegistry(cache_folder=cache_dir() / "pint")
+        return pint.UnitRegistry(cache_folder=folder / "pint")
     except Exception:  # noqa: BLE001 - any trouble with the cache (unwritable, corrupt): parse afresh
         return pint.UnitRegistry()
 

@@ -27,7 +27,8 @@ def cache(tmp_path, monkeypatch):
 def test_compile_writes_one_library_and_nothing_else(cache):
     (f,), lib = compiled("unit_test", ["twice"], _make)
     assert lib is not None and lib.parent == cache
-    assert sorted(p.name for p in cache.iterdir()) == [lib.name]  # no C file, no build folder left
+    # the library and its manifest: no C file, no build folder left
+    assert sorted(p.name for p in cache.iterdir()) == [lib.name, lib.name + ".manifest"]
     assert float(f([1.5, 2.0])[0]) == 3.0
 
 
