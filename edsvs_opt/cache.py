@@ -14,7 +14,7 @@ import shutil
 import stat
 import tempfile
 import warnings
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 
@@ -44,7 +44,7 @@ def _warn(message: str) -> None:
     warnings.warn(message, stacklevel=3)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _trusted(path: Path) -> Path | None:
     """``path`` created (mode 0700) if missing, or None with a warning if it cannot be trusted."""
     try:
@@ -89,7 +89,7 @@ def build_dir() -> Path:
     return private_build_dir()
 
 
-@lru_cache(maxsize=None)
+@cache
 def _warn_once_unwritable(path: Path) -> None:
     _warn(f"the cache directory {str(path)!r} cannot be written: building in a private temporary folder "
           f"(the build is not kept for the next run)")

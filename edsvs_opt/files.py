@@ -18,7 +18,7 @@ MAX_INPUT_BYTES = 50_000_000
 """Largest input file read (50 MB): no survey, video track or EDR file comes near it."""
 
 
-def read_text(path: str | Path, field: str, *, limit: int = MAX_INPUT_BYTES, encoding: str = "utf-8",
+def read_text(path: str | Path, field: str, *, limit: int | None = None, encoding: str = "utf-8",
               prefix: str = "") -> str:
     """The text of the regular file ``path``.
 
@@ -29,7 +29,7 @@ def read_text(path: str | Path, field: str, *, limit: int = MAX_INPUT_BYTES, enc
     field : str
         The key (or path) reported as the error's field.
     limit : int, keyword-only
-        Largest size in bytes.
+        Largest size in bytes (default :data:`MAX_INPUT_BYTES`).
     encoding : str, keyword-only
         ``"utf-8"``, or ``"utf-8-sig"`` to drop a byte-order mark.
     prefix : str, keyword-only
@@ -41,6 +41,7 @@ def read_text(path: str | Path, field: str, *, limit: int = MAX_INPUT_BYTES, enc
         The file is missing, not a regular file, unreadable, too large or not valid text.
     """
     path = Path(path)
+    limit = MAX_INPUT_BYTES if limit is None else limit
 
     def fail(why: str) -> InputError:
         return InputError(f"{prefix}{path}: {why}", field=field)
