@@ -11,6 +11,7 @@ import difflib
 import math
 import tomllib
 import warnings
+from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,8 +26,18 @@ from .surface import Surface
 from .units import check_unit, finite_number, shown, slope_to_si, to_si
 from .vehicle import RolloffTable, Tire, Vehicle, Wheels
 
-LIBRARY = Path(__file__).resolve().parents[1] / "problems" / "vehicles"
-"""The vehicle library shipped with the repository."""
+
+def _library() -> Path:
+    """The vehicle library: the package data ``edsvs_opt.vehicles`` (``problems/vehicles`` of the
+    repository), or that folder itself where an older editable install does not map the package."""
+    try:
+        return Path(str(resources.files("edsvs_opt.vehicles")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / "problems" / "vehicles"
+
+
+LIBRARY = _library()
+"""The vehicle library shipped with the package."""
 
 _REQUIRED = object()
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -40,7 +39,7 @@ from ..controls import DriverInputs, Table
 from ..errors import InputError
 from ..evidence import Channel, EdrSpeed, Evidence, ReconstructionSettings, RestPosition, Track
 from ..layout import WHEELS
-from ..loader import load_vehicle
+from ..loader import LIBRARY, load_vehicle
 from ..problem import InitialState, Problem, SimulationControls
 from ..simulate import simulate
 from ..surface import G_MPS2, Surface
@@ -48,7 +47,6 @@ from ..vehicle import Vehicle
 
 MPH = 0.44704
 KMH = 1 / 3.6
-LIBRARY = Path(__file__).resolve().parents[2] / "problems" / "vehicles"
 VEHICLES = ("bmw_320i", "ford_crown_victoria", "ford_escort", "pickup_dual_rear", "vw_vanagon")
 DRIVEN_AXLE = {"bmw_320i": "rear", "ford_crown_victoria": "rear", "ford_escort": "front",
                "pickup_dual_rear": "rear", "vw_vanagon": "rear"}
