@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import os
@@ -67,6 +68,80 @@ def _atomic_write(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+class MarkTracker:
+    """:func:`tire_marks` fed a block of rows at a time (a run's chunks): the same polylines, with
+    memory for the marks' points only, never for the whole history.
+
+    Rows are fed in order with :meth:`feed` (states ``X`` and :data:`STEP_OUTPUTS` ``Y``, rows =
+    consecutive integration steps from 0); :meth:`finish` closes the marks still open and returns
+    them as :func:`tire_marks` would for the concatenated rows.
+    """
+
+    def __init__(self, vehicle: Any, dt: float, thin: int, layout: Layout = STEP_OUTPUTS) -> None:
+        self.vehicle, self.dt, self.thin = vehicle, dt, thin
+        self.cols = {w: layout.index(f"mark_{w}") for w in WHEELS}
+        self.start: dict[str, int | None] = {w: None for w in WHEELS}
+        self.points: dict[str, list[np.ndarray]] = {w: [] for w in WHEELS}
+        self.marks: dict[str, list[np.ndarray]] = {w: [] for w in WHEELS}
+        self.n = 0
+        self.last_row: np.ndarray | None = None  # the state of row n - 1
+
+    def _point(self, w: str, g: int, row: np.ndarray) -> np.ndarray:
+        return np.column_stack([[g * self.dt], wheel_ground_positions(self.vehicle, row[None, :], w)])
+
+    def _close(self, w: str, b: int, X: np.ndarray, k0: int) -> None:
+        a, last = self.start[w], b - 1
+        if (last - a) % self.thin:  # the mark's last step, when thinning skipped it
+            self.points[w].append(self._point(w, last, X[last - k0] if last >= k0 else self.last_row))
+        self.marks[w].append(np.concatenate(self.points[w]))
+        self.start[w], self.points[w] = None, []
+
+    def feed(self, X: np.ndarray, Y: np.ndarray) -> None:
+        """Rows ``n .. n + len(Y) - 1``: their states ``X`` and step outputs ``Y``."""
+        k0, m = self.n, len(Y)
+        for w in WHEELS:
+            on = Y[:, self.cols[w]] > 0.5
+            prev = self.start[w] is not None
+            if not on.any() and not prev:
+                continue
+            edges = np.flatnonzero(np.diff(np.r_[np.int8(prev), on.astype(np.int8)])).tolist()
+            cuts = sorted({0, *edges, m})
+            for s, e in itertools.pairwise(cuts):
+                if not on[s]:
+                    if self.start[w] is not None:
+                        self._close(w, k0 + s, X, k0)
+                    continue
+                if self.start[w] is None:
+                    self.start[w] = k0 + s
+                a = self.start[w]
+                idx = np.arange(k0 + s + (a - k0 - s) % self.thin, k0 + e, self.thin)
+                if len(idx):
+                    self.points[w].append(np.column_stack([idx * self.dt,
+                                                           wheel_ground_positions(self.vehicle, X[idx - k0], w)]))
+        self.n += m
+        self.last_row = np.array(X[m - 1])
+
+    def finish(self) -> dict[str, list[np.ndarray]]:
+        """The marks of every row fed."""
+        for w in WHEELS:
+            if self.start[w] is not None:
+                self._close(w, self.n, np.empty((0, 0)), self.n)
+        return self.marks
+
+
+def merge_extremes(a: dict, b: dict) -> dict:
+    """The :func:`step_extremes` of two blocks of rows together."""
+    if not a:
+        return b
+    def big(k: str) -> float:
+        return float(np.max([a[k], b[k]]))  # a NaN stays, as in one np.max over all rows
+
+    return {"max_load_residual_g": big("max_load_residual_g"), "max_lateral_accel_g": big("max_lateral_accel_g"),
+            "max_deceleration_g": big("max_deceleration_g"),
+            "min_wheel_load_N": {w: float(np.min([a["min_wheel_load_N"][w], b["min_wheel_load_N"][w]]))
+                                 for w in WHEELS}}
 
 
 TRAJECTORY_COLUMNS = (

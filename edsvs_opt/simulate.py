@@ -17,9 +17,14 @@ import numpy as np
 from .build import CHUNK_STEPS, OUTPUT_BLOCK, Built, build
 from .errors import InputError
 from .layout import INPUTS, OUTPUTS, STATES, STEP_OUTPUTS, WHEEL_NAMES, WHEELS, Layout
-from .model import DEFAULT_LOAD_TOLERANCE_G, ModelStructure, pack_params, rest_blend_speed
-from .problem import Problem
-from .results import SimulationResult, step_extremes, tire_marks
+from .model import (
+    DEFAULT_LOAD_TOLERANCE_G,
+    ModelStructure,
+    pack_params,
+    rest_blend_speed,
+)
+from .problem import Problem, SimulationControls
+from .results import MarkTracker, SimulationResult, merge_extremes, step_extremes
 
 ROLL_PITCH_LIMIT_RAD = math.radians(15.0)
 """The seed's roll/pitch limit ("normally 15 degrees")."""
@@ -131,6 +136,26 @@ def _outputs_at(built: Built, X: np.ndarray, U: np.ndarray, p: np.ndarray, F: np
     for k in range(0, full, B):
         call.into([xdot, Y[k:k + B]], pad[0][k:k + B], pad[1][k:k + B], p, pad[2][k:k + B])
     return Y[:n]
+
+
+MAX_OUTPUT_BYTES = 2e9
+"""Largest memory a run's output rows may need (their arrays and CSV text), refused before the run."""
+
+OUTPUT_ROW_BYTES = 8 * (len(STATES) + len(STEP_OUTPUTS) + len(INPUTS) + 2 * len(OUTPUTS)) + 600
+"""Memory per output row: its states, step outputs, inputs, outputs and trajectory columns (8 bytes
+each), and about 600 bytes of CSV text."""
+
+
+def _check_memory(sim: SimulationControls) -> None:
+    """Refuse, before the run, output rows that would not fit in :data:`MAX_OUTPUT_BYTES` (a run's own
+    arrays are a chunk's, whatever its length)."""
+    rows = sim.n_steps // sim.output_every + 2
+    need = rows * OUTPUT_ROW_BYTES
+    if need > MAX_OUTPUT_BYTES:
+        raise InputError(f"simulation.output_interval = {sim.output_interval_s:g} s: {rows:,} output rows over "
+                         f"{sim.end_time_s:g} s would need about {need / 1e9:.1f} GB of memory; expected at most "
+                         f"{MAX_OUTPUT_BYTES / 1e9:g} GB (a longer output interval or a shorter end time)",
+                         field="simulation.output_interval")
 
 
 def _check_start(problem: Problem, y0: np.ndarray) -> None:
@@ -257,59 +282,68 @@ def simulate(problem: Problem, *, compile: bool = True, structure: ModelStructur
     built = build(structure, compile, rows)
 
     x0 = problem.initial.vector()
+    _check_memory(sim)
 
-    dt, n, C = sim.timestep_s, sim.n_steps, CHUNK_STEPS
+    dt, n, C, every = sim.timestep_s, sim.n_steps, CHUNK_STEPS, sim.output_every
     call = _caller(built.sim_chunk)
-    # the whole run's arrays, C rows of slack for the last chunk: row k of X is the state before step
-    # k, row k of Y the step outputs there; each chunk writes its rows in place
-    X_all, Y_all = _work_array("X", n + C + 1, len(x0)), _work_array("Y", n + C + 1, len(STEP_OUTPUTS))
-    X_all[0] = x0
-    # inputs at every step: a time table's known beforehand, a distance table's read per chunk
-    U_run = _work_array("U", n + C + 1, len(INPUTS))
-    if not distance:
-        drv.values_at(np.arange(n + C + 1) * dt, out=U_run)
+    # one chunk's arrays, reused: row j of Xc is the state before step k + j (row C after the chunk's
+    # last step), row j of Yc the step outputs there, of Uc the inputs; the run keeps only its output
+    # rows, the tire marks' points and the extremes, so memory grows with the output, not the steps
+    Xc, Yc = _work_array("X", C + 1, len(x0)), _work_array("Y", C, len(STEP_OUTPUTS))
+    Uc = _work_array("U", C + 1, len(INPUTS))
+    Xc[0] = x0
+    kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (X, Y, U) at the output rows, per chunk
+    marks = MarkTracker(problem.vehicle, dt, every)
+    extremes: dict = {}
+    u_before = None  # the inputs of the step before the current chunk
     k = 0
     termination, messages = "end_time", []
-    while k < n:
-        outs = [X_all[k + 1:k + 1 + C], Y_all[k:k + C]]
+    while True:
+        if not distance:
+            drv.values_at(np.arange(k, k + C + 1) * dt, out=Uc)
+        outs = [Xc[1:], Yc]
         if distance:
-            call.into(outs, X_all[k], table, p, dt)
+            call.into(outs, Xc[0], table, p, dt)
         else:
-            call.into(outs, X_all[k], U_run[k:k + C], U_run[k + 1:k + C + 1], p, dt)
+            call.into(outs, Xc[0], Uc[:C], Uc[1:], p, dt)
         if k == 0:  # the outputs at t = 0 come first: refuse a start the model cannot run from
-            _check_start(problem, Y_all[0])
+            _check_start(problem, Yc[0])
         m = min(C, n - k)
-        before = X_all[k:k + m + 1]  # states before step j (row j) and after the last step
         if distance:
-            U_run[k:k + m] = drv.values_at(STATES.view(before[:-1].T).s_m)
-        j, term, msg = _first_event(problem, before, Y_all[k:k + m], U_run[k:k + m], k * dt)
+            Uc[:m] = drv.values_at(STATES.view(Xc[:m].T).s_m)
+        j, term, msg = _first_event(problem, Xc[:m + 1], Yc[:m], Uc[:m], k * dt)
+        used = j if j >= 0 else m  # rows k .. k + used - 1 are done; row k + used is the next start
+        rows = np.arange(-k % every, used, every)
+        kept.append((Xc[rows], Yc[rows], Uc[rows]))  # copies (an index array)
+        if used:
+            marks.feed(Xc[:used], Yc[:used])
+            extremes = merge_extremes(extremes, step_extremes(Yc[:used]))
+            u_before = Uc[used - 1].copy()
         if j >= 0:
             termination, k = term, k + j
             messages.append(msg)
             break
         k += m
-    else:
-        messages.append(f"end time reached at t = {n * dt:.3f} s")
-
-    X = X_all[:k + 1]
-    t = np.arange(len(X)) * dt
-    keep = np.arange(0, len(X), sim.output_every)
-    if keep[-1] != k:
-        keep = np.append(keep, k)
-    # the inputs at the kept rows; the final state keeps the last step's start inputs
-    inputs = U_run[keep]
-    if k > 0:
-        inputs[-1] = U_run[k - 1]
-    # the final state was no step's start: its outputs by a load solve
+        if k >= n:
+            messages.append(f"end time reached at t = {n * dt:.3f} s")
+            break
+        Xc[0] = Xc[m]
+    x_last = np.array(Xc[used])
+    # the final state keeps the last step's start inputs; it was no step's start: its outputs by a load solve
+    u_last = u_before if u_before is not None and k > 0 else np.array(Uc[0])
     y_last = np.empty((1, len(OUTPUTS)))
-    _caller(built.outputs).into([np.empty((1, len(x0))), y_last], X[k], inputs[-1], p)
-    Y_all[k] = y_last[0, _STEP_COLUMNS]
-    Y = Y_all[:k + 1]
+    _caller(built.outputs).into([np.empty((1, len(x0))), y_last], x_last, u_last, p)
+    y_step = y_last[:, _STEP_COLUMNS]
+    marks.feed(x_last[None, :], y_step)
+    extremes = merge_extremes(extremes, step_extremes(y_step))
+    X_keep = np.concatenate([c[0] for c in kept] + [x_last[None, :]])
+    Y_keep = np.concatenate([c[1] for c in kept] + [y_step])
+    inputs = np.concatenate([c[2] for c in kept] + [u_last[None, :]])
     # every output at the output rows, from the steps' load iterates; the step outputs (which drove
     # the events and hold the larger of both stages' load residuals) as the steps gave them
-    Y_out = _outputs_at(built, X[keep], inputs, p, Y[keep][:, _ITERATE])
-    Y_out[:, _STEP_COLUMNS] = Y[keep]
-    marks = tire_marks(problem.vehicle, t, X, Y, sim.output_every)
-    return SimulationResult(problem=problem, time_s=t[keep], states=X[keep], outputs=Y_out, inputs=inputs,
-                            termination=termination, termination_time_s=float(t[-1]), messages=messages,
-                            tire_marks=marks, compiled=built.compiled, extremes=step_extremes(Y))
+    Y_out = _outputs_at(built, X_keep, inputs, p, Y_keep[:, _ITERATE])
+    Y_out[:, _STEP_COLUMNS] = Y_keep
+    keep = np.append(np.arange(0, k, every), k)
+    return SimulationResult(problem=problem, time_s=keep * dt, states=X_keep, outputs=Y_out, inputs=inputs,
+                            termination=termination, termination_time_s=float(k * dt), messages=messages,
+                            tire_marks=marks.finish(), compiled=built.compiled, extremes=extremes)
