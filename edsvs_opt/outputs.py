@@ -1,17 +1,20 @@
 """A run's output files, written as one set: whole or absent.
 
-The files are written into a fresh folder beside the output directory, then that folder takes the
-output directory's place: a failure at any point (a full disk, a crash in a figure) leaves the old
+The files are written into a fresh folder beside the output directory (``.<name>.tmp-*``), then
+that folder takes the output directory's place: a failure at any point (a full disk, a crash in a figure) leaves the old
 set as it was and nothing of the new one. Files other than a run's outputs that the user keeps in
 the output directory are carried over. Files and folders get the usual permissions (the umask),
-not the private ones of :mod:`tempfile`.
+not the private ones of :mod:`tempfile`. Temporary folders left by a killed run are removed by
+the next run into the same directory once older than an hour.
 """
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -82,6 +85,7 @@ def write_set(out: str | Path, files: dict[str, Callable[[Path], None]]) -> dict
     if out.is_symlink():  # the set goes where the link points; the link stays
         out = Path(os.path.realpath(out))
     out.parent.mkdir(parents=True, exist_ok=True)
+    _clean_orphans(out)
     mask = umask()
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
@@ -93,6 +97,22 @@ def write_set(out: str | Path, files: dict[str, Callable[[Path], None]]) -> dict
         shutil.rmtree(work, ignore_errors=True)
         raise
     return {name: out / name for name in files}
+
+
+ORPHAN_AGE_S = 3600.0
+"""Age after which a set's temporary folder beside ``--out`` is left from a killed run, and removed."""
+
+
+def _clean_orphans(out: Path) -> None:
+    """Remove the temporary folders of ``out`` (``.<name>.tmp-*``, ``.<name>.old-*``) older than an hour."""
+    now = time.time()
+    for entry in out.parent.glob(f".{glob.escape(out.name)}.*-*"):
+        try:
+            if (entry.name.startswith((f".{out.name}.tmp-", f".{out.name}.old-"))
+                    and now - entry.lstat().st_mtime > ORPHAN_AGE_S):
+                shutil.rmtree(entry, ignore_errors=True)
+        except OSError:
+            continue
 
 
 def _swap(new: Path, out: Path) -> None:

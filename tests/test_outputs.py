@@ -105,3 +105,15 @@ def test_check_out_dir_accepts_a_new_or_existing_directory(tmp_path):
     assert outputs_module.check_out_dir(tmp_path / "a" / "b") == tmp_path / "a" / "b"
     assert outputs_module.check_out_dir(tmp_path) == tmp_path
     assert not (tmp_path / "a").exists()  # checking creates nothing
+
+
+def test_temporary_folders_of_a_killed_run_are_removed_after_an_hour(tmp_path, capsys):
+    import time
+
+    old, new = tmp_path / ".out.tmp-killed", tmp_path / ".out.old-recent"
+    old.mkdir(), new.mkdir()
+    hours_ago = time.time() - 2 * outputs_module.ORPHAN_AGE_S
+    os.utime(old, (hours_ago, hours_ago))
+    assert _run(tmp_path, LANE, tmp_path / "out", "--no-plot") == 0
+    assert _hidden(tmp_path) == [".out.old-recent"]  # a run under way elsewhere is left alone
+    capsys.readouterr()
