@@ -155,8 +155,9 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
                     gen.add(f)
                 gen.generate(str(works[i]) + os.sep)
                 _inline_min_max(works[i] / "edsvs_model.c")
-            except OSError as exc:  # a full disk, a folder gone
-                errors[i] = f"cannot write the C source: {exc.strerror or exc}"
+            except (OSError, RuntimeError) as exc:  # a full disk, a folder gone (CasADi raises RuntimeError)
+                why = getattr(exc, "strerror", None) or " ".join(str(exc).split())[:200]
+                errors[i] = f"cannot write the C source: {why}"
 
         def cc_one(i: int) -> str | None:
             w = works[i]  # relative names in the build folder: the same bytes from every build

@@ -8,6 +8,7 @@ import errno
 import os
 import shutil
 import time
+from pathlib import Path
 
 import casadi as ca
 import pytest
@@ -117,12 +118,20 @@ def test_a_hanging_compiler_is_killed_and_the_vm_used(cache, tmp_path, monkeypat
     assert list(cache.iterdir()) == []  # no build folder left
 
 
-@pytest.mark.parametrize("where", ["source", "library"])
+class _FullDiskGenerator(ca.CodeGenerator):
+    def generate(self, *args, **kwargs):  # CasADi's own writer fails with a RuntimeError
+        raise RuntimeError(".../casadi/core/code_generator.cpp:42: Error in CodeGenerator::generate:\n"
+                           "No space left on device")
+
+
+@pytest.mark.parametrize("where", ["casadi", "source", "library"])
 def test_a_full_disk_falls_back_to_the_vm(cache, monkeypatch, where):
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    if where == "source":
+    if where == "casadi":
+        monkeypatch.setattr(build_module.ca, "CodeGenerator", _FullDiskGenerator)
+    elif where == "source":
         monkeypatch.setattr(build_module, "_inline_min_max", full)
     else:
         monkeypatch.setattr(library_cache, "publish", full)
@@ -150,3 +159,45 @@ def test_the_compile_timeout_setting():
         assert library_cache.compile_timeout() == library_cache.COMPILE_TIMEOUT_S
     finally:
         del os.environ["EDSVS_OPT_COMPILE_TIMEOUT"]
+
+
+COMPILE_ONE = """
+import sys
+import casadi as ca
+from edsvs_opt.build import compiled
+x = ca.SX.sym("x", 2)
+(f,), lib = compiled("fault_concurrent", ["twice"], lambda: [ca.Function("twice", [x], [2 * x])])
+assert lib is not None and float(f([1.5, 2.0])[0]) == 3.0
+print(lib)
+"""
+
+
+def test_concurrent_compiles_into_one_cache_make_one_verified_library(cache):
+    import subprocess
+    import sys
+
+    env = dict(os.environ, EDSVS_OPT_CACHE=str(cache))
+    procs = [subprocess.Popen([sys.executable, "-W", "error", "-c", COMPILE_ONE], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    results = [p.communicate(timeout=120) + (p.returncode,) for p in procs]
+    assert all(code == 0 for _, _, code in results), results  # -W error: not even a warning
+    libs = {out.strip() for out, _, _ in results}
+    assert len(libs) == 1
+    lib = Path(libs.pop())
+    assert sorted(p.name for p in cache.iterdir() if p.name != "pint") == [lib.name, lib.name + ".manifest"]
+    assert library_cache.verified(lib)
+
+
+def test_pints_unit_cache_is_not_used_in_an_untrusted_directory(tmp_path):
+    import subprocess
+    import sys
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o777)
+    code = "from edsvs_opt.units import to_si; print(to_si('3 ft', 'length', 'x'))"
+    r = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, EDSVS_OPT_CACHE=str(shared)),
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 0 and float(r.stdout) == pytest.approx(0.9144)
+    assert "is writable by group or others (mode 777): not using it" in r.stderr
+    assert list(shared.iterdir()) == []  # no pickle written (or read) there
