@@ -15,6 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Sequence
 
@@ -62,7 +64,8 @@ def _simulate(args: argparse.Namespace) -> int:
         print("note: a reconstruction problem: this runs its starting values ([initial] and the driver tables), "
               "not a reconstruction (use 'edsvs-opt reconstruct')")
     result = simulate(problem, compile=not args.no_compile)
-    paths = result.write(args.out, plot=not args.no_plot)
+    with _writing():
+        paths = result.write(args.out, plot=not args.no_plot)
     print(simulation_report(result))
     print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
     return 0 if result.termination != "numerical_failure" else EXIT_RUN_FAILED
@@ -117,11 +120,13 @@ def _reconstruct(args: argparse.Namespace) -> int:
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
 
     rec = reconstruct(problem, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)
-    paths = rec.write(args.out, plot=not args.no_plot)
+    with _writing():
+        paths = rec.write(args.out, plot=not args.no_plot)
     print(reconstruction_report(rec))
     if args.write_problem is not None:
         if rec.success:
-            paths["problem"] = rec.write_problem(args.write_problem)
+            with _writing("--write-problem"):
+                paths["problem"] = rec.write_problem(args.write_problem)
         else:
             print(f"  not written      {args.write_problem}: the reconstruction failed")
     print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
@@ -160,11 +165,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         except InputError as exc:
             print(f"edsvs-opt: error: {one_line(str(exc))}", file=sys.stderr)
             return EXIT_INPUT_ERROR
-        except OSError as exc:  # writing the outputs (a full disk): the previous set is untouched
-            where = f" {one_line(exc.filename)!r}" if isinstance(exc.filename, str) else ""
-            print(f"edsvs-opt: error: cannot write the outputs{where}: {one_line(exc.strerror or str(exc))}; "
-                  f"nothing of this run was written", file=sys.stderr)
+        except WriteFailed as exc:
+            print(f"edsvs-opt: error: {one_line(str(exc))}", file=sys.stderr)
             return EXIT_WRITE_FAILED
+
+
+class WriteFailed(Exception):
+    """Writing a run's outputs failed (a full disk); the previous outputs are untouched."""
+
+
+@contextmanager
+def _writing(what: str = "the outputs") -> Iterator[None]:
+    """Turn an OSError while writing ``what`` into one :class:`WriteFailed` line."""
+    try:
+        yield
+    except OSError as exc:
+        where = f" {exc.filename!r}" if isinstance(exc.filename, str) else ""
+        nothing = "nothing of this run was written" if what == "the outputs" else "not written"
+        raise WriteFailed(f"cannot write {what}{where}: {exc.strerror or exc}; {nothing}") from None
 
 
 def _show_warning(message: Warning | str, category: type, filename: str, lineno: int, file: object = None,
