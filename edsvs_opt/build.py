@@ -172,7 +172,11 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
 
         run = [i for i in todo if i not in errors]
         with ThreadPoolExecutor(max(1, len(run))) as pool:
-            errors |= dict(zip(run, pool.map(cc_one, run)))
+            try:
+                errors |= dict(zip(run, pool.map(cc_one, run)))
+            except BaseException:  # interrupted: no compiler left running into a removed folder
+                library_cache.kill_running()
+                raise
     finally:
         for w in works.values():
             shutil.rmtree(w, ignore_errors=True)

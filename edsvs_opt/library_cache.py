@@ -125,10 +125,29 @@ def clean_orphans(folder: Path, now: float | None = None) -> None:
             continue
 
 
+_RUNNING: set[subprocess.Popen] = set()
+"""Compiler processes running now (killed by :func:`kill_running` when the build is interrupted)."""
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """Kill the process group of ``proc`` (the compiler and the programs it started)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except OSError:
+        proc.kill()
+
+
+def kill_running() -> None:
+    """Kill every compiler still running (an interrupted build leaves no compiler behind)."""
+    for proc in list(_RUNNING):
+        _kill(proc)
+
+
 def run_compiler(cmd: list[str], cwd: Path, timeout: float | None = None) -> str | None:
     """Run the compiler command ``cmd`` in ``cwd``: None on success, else one line saying why not.
 
-    The compiler and its children run in their own process group, killed whole at the timeout.
+    The compiler and its children run in their own process group, killed whole at the timeout or
+    when the caller is interrupted.
     """
     timeout = compile_timeout() if timeout is None else timeout
     try:
@@ -136,15 +155,18 @@ def run_compiler(cmd: list[str], cwd: Path, timeout: float | None = None) -> str
                                 start_new_session=True)
     except OSError as exc:
         return f"cannot run {cmd[0]}: {exc.strerror or exc}"
+    _RUNNING.add(proc)
     try:
         _, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except OSError:
-            proc.kill()
+        _kill(proc)
         proc.communicate()
         return f"{cmd[0]} did not finish within {timeout:g} s (killed)"
+    except BaseException:
+        _kill(proc)
+        raise
+    finally:
+        _RUNNING.discard(proc)
     if proc.returncode:
         text = " ".join(err.split())
         return text[:200] or f"{cmd[0]} exited with status {proc.returncode}"

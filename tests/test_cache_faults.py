@@ -201,3 +201,27 @@ def test_pints_unit_cache_is_not_used_in_an_untrusted_directory(tmp_path):
     assert r.returncode == 0 and float(r.stdout) == pytest.approx(0.9144)
     assert "is writable by group or others (mode 777): not using it" in r.stderr
     assert list(shared.iterdir()) == []  # no pickle written (or read) there
+
+
+def test_an_interrupted_build_kills_its_compiler(cache, tmp_path, monkeypatch):
+    import threading
+
+    hang = tmp_path / "hanging-cc"
+    pid_file = tmp_path / "pid"
+    hang.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 60\n")
+    hang.chmod(0o755)
+    monkeypatch.setenv("CC", str(hang))
+
+    def interrupt() -> None:
+        while not pid_file.exists() or not pid_file.read_text().strip():
+            time.sleep(0.05)
+        library_cache.kill_running()  # what an interrupt of the build does
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    with pytest.warns(UserWarning, match="compiling the model failed"):
+        (f,), lib = compiled("fault_interrupt", ["twice"], _make)
+    assert lib is None and _works(f)
+    pid = int(pid_file.read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    assert list(cache.iterdir()) == []
