@@ -65,8 +65,9 @@ class Section:
         if k not in self.data:
             if default is _REQUIRED:
                 typo = self.misspelt(k)
-                if typo is not None:  # 'speeed' given for 'speed': the unknown key is the mistake
-                    raise unknown_key(self.key(typo), typo, self.used | {k})
+                if typo is not None:  # 'speeed' given for 'speed': the unknown key is the mistake (the
+                    # table's other keys are not known yet: no list of them, which would be incomplete)
+                    raise InputError(f"{self.key(typo)}: unknown key; did you mean {k!r}?", field=self.key(typo))
                 raise InputError(f"{self.key(k)}: missing required key", field=self.key(k))
             return default
         return self.data[k]

@@ -107,7 +107,14 @@ CASES += [
      ("driver.steer.unit = '10 deg': not a unit (a unit alone, no number); expected a unit of an angle, "
       "examples '3 deg'")),
     ("misspelt required key", lambda t: _problem(t, _sub(LANE, 'speed = "45 mph"', 'speeed = "45 mph"')),
-     "initial.speeed: unknown key; did you mean 'speed'? (valid keys here: heading, speed, x, y)"),
+     "initial.speeed: unknown key; did you mean 'speed'?"),
+    ("misspelt override", lambda t: _problem(t, _sub(LANE, 'file = "bmw_320i"', 'file = "bmw_320i"\nmas = "3000 lb"')),
+     ("vehicle.mas: unknown key; did you mean 'mass'? (valid keys here: ackermann, cg_height, cg_to_front_axle, "
+      "cg_to_rear_axle, front_overhang, length, mass, max_steer, name, roll_couple_front, source, steer_ratio, "
+      "track_front, track_rear, width, yaw_inertia)")),
+    ("misspelt column key", lambda t: _video(t, edit=lambda v: _sub(v, 'x = { column = "x_m", unit = "m", sigma',
+                                                                    'x = { column = "x_m", unit = "m", sigm')),
+     "evidence.track.x.sigm: unknown key; did you mean 'sigma'?"),
     ("misspelt optional key", lambda t: _problem(t, _sub(LANE, 'end_time = "4 s"', 'end_time = "4 s"\ntimestpe = "1 ms"')),
      ("simulation.timestpe: unknown key; did you mean 'timestep'? (valid keys here: end_time, load_iterations, "
       "output_interval, rest_speed, timestep)")),
