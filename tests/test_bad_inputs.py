@@ -66,8 +66,8 @@ CASES: list[tuple[str, Callable[[Path], list[str]], str]] = [
      "{tmp}/car.toml: not UTF-8 text (byte 0xe9 on line 1); expected a file saved as UTF-8"),
     ("vehicle file is a directory", lambda t: (t / "car.toml").mkdir()
      or _problem(t, _sub(LANE, 'file = "bmw_320i"', 'file = "car.toml"')),
-     "vehicle.file = 'car.toml': no such vehicle file (relative to {tmp}) or library vehicle; library: bmw_320i, "
-     "ford_crown_victoria, ford_escort, pickup_dual_rear, vw_vanagon"),
+     ("vehicle.file = 'car.toml': no such vehicle file (relative to {tmp}) or library vehicle; library: bmw_320i, "
+      "ford_crown_victoria, ford_escort, pickup_dual_rear, vw_vanagon")),
     ("directory as problem", lambda t: (t / "d.toml").mkdir() or ["simulate", str(t / "d.toml")],
      "{tmp}/d.toml: is a directory; expected a file"),
     ("missing problem", lambda t: ["simulate", str(t / "none.toml")], "{tmp}/none.toml: file not found"),
