@@ -35,7 +35,7 @@ end_time = "0.5 s"
 
 
 def _run(cmd: list[str], **kwargs) -> subprocess.CompletedProcess:
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, **kwargs)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False, **kwargs)
     assert r.returncode == 0, f"{cmd}: {r.stdout}\n{r.stderr}"
     return r
 
