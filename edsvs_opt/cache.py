@@ -47,6 +47,9 @@ def _warn(message: str) -> None:
 @cache
 def _trusted(path: Path) -> Path | None:
     """``path`` created (mode 0700) if missing, or None with a warning if it cannot be trusted."""
+    if path.exists() and not path.is_dir():
+        _warn(f"the cache directory {str(path)!r} is not a directory; not using it")
+        return None
     try:
         path.mkdir(mode=0o700, parents=True, exist_ok=True)
     except OSError as exc:

@@ -187,7 +187,7 @@ def test_unit_registry_works_when_the_cache_is_unusable(tmp_path, monkeypatch):
     monkeypatch.setenv("EDSVS_OPT_CACHE", str(blocker))
     registry.cache_clear()
     try:
-        with pytest.warns(UserWarning, match="cannot be created .*; not using it"):
+        with pytest.warns(UserWarning, match="is not a directory; not using it"):
             assert registry()("3500 lb").to("kg").magnitude == pytest.approx(1587.573, rel=1e-6)
     finally:
         registry.cache_clear()
