@@ -1,11 +1,12 @@
 """A run's output files, written as one set: whole or absent.
 
 The files are written into a fresh folder beside the output directory (``.<name>.tmp-*``), then
-that folder takes the output directory's place: a failure at any point (a full disk, a crash in a figure) leaves the old
-set as it was and nothing of the new one. Files other than a run's outputs that the user keeps in
-the output directory are carried over. Files and folders get the usual permissions (the umask),
-not the private ones of :mod:`tempfile`. Temporary folders left by a killed run are removed by
-the next run into the same directory once older than an hour.
+that folder takes the output directory's place: a failure at any point (a full disk, a crash in a
+figure) leaves the old set as it was and nothing of the new one. An output directory that holds the
+user's own files too (or is the current folder) is never moved: the new files are renamed into it
+once all are written. Files and folders get the usual permissions (the umask), not the private
+ones of :mod:`tempfile`. Temporary folders left by a killed run are removed by the next run into
+the same directory once older than an hour.
 """
 
 from __future__ import annotations
@@ -76,47 +77,69 @@ def check_out_file(path: str | Path, option: str) -> Path:
 def write_set(out: str | Path, files: dict[str, Callable[[Path], None]]) -> dict[str, Path]:
     """Write ``files`` (name -> writer of that path) as one set into the directory ``out``.
 
+    Every file is written into a fresh folder first. A new ``out``, or one that holds only a previous
+    run's outputs, is then replaced by that folder in two renames: ``out`` is at every moment the old
+    set, absent, or the new set. An ``out`` that also holds other files (the user's), or that is the
+    current folder, is never moved: the new files are renamed into it one by one (each whole) and
+    the previous run's other outputs removed.
+
     Returns
     -------
     dict
         Name -> final path, in the order given.
     """
-    out = Path(out)
+    given = out = Path(out)
     if out.is_symlink():  # the set goes where the link points; the link stays
         out = Path(os.path.realpath(out))
+    out = out.absolute()
     out.parent.mkdir(parents=True, exist_ok=True)
     _clean_orphans(out)
-    mask = umask()
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    swap = not out.exists() or (_only_outputs(out) and not _holds_cwd(out))
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-" if swap else ".tmp-", dir=out.parent if swap else out))
     try:
-        os.chmod(work, 0o777 & ~mask)
+        os.chmod(work, 0o777 & ~umask())
         for name, write in files.items():
             write(work / name)
-        _swap(work, out)
+        (_swap if swap else _merge)(work, out)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
-    return {name: out / name for name in files}
+    return {name: given / name for name in files}
 
 
 ORPHAN_AGE_S = 3600.0
-"""Age after which a set's temporary folder beside ``--out`` is left from a killed run, and removed."""
+"""Age after which a set's temporary folder (beside ``--out`` or in it) is left from a killed run,
+and removed (it only ever holds a run's outputs)."""
 
 
 def _clean_orphans(out: Path) -> None:
-    """Remove the temporary folders of ``out`` (``.<name>.tmp-*``, ``.<name>.old-*``) older than an hour."""
+    """Remove ``.<name>.tmp-*`` and ``.<name>.old-*`` beside ``out``, and ``.tmp-*`` in it, older than an hour."""
     now = time.time()
-    for entry in out.parent.glob(f".{glob.escape(out.name)}.*-*"):
+    beside = (f".{out.name}.tmp-", f".{out.name}.old-")
+    entries = [e for e in out.parent.glob(f".{glob.escape(out.name)}.*-*") if e.name.startswith(beside)]
+    if out.is_dir():
+        entries += list(out.glob(".tmp-*"))
+    for entry in entries:
         try:
-            if (entry.name.startswith((f".{out.name}.tmp-", f".{out.name}.old-"))
-                    and now - entry.lstat().st_mtime > ORPHAN_AGE_S):
+            if entry.is_dir() and not entry.is_symlink() and now - entry.lstat().st_mtime > ORPHAN_AGE_S:
                 shutil.rmtree(entry, ignore_errors=True)
         except OSError:
             continue
 
 
+def _only_outputs(out: Path) -> bool:
+    """Whether the directory ``out`` holds nothing but a run's outputs (and its temporary folders)."""
+    return all(e.name in OUTPUT_NAMES or e.name.startswith(".tmp-") for e in out.iterdir())
+
+
+def _holds_cwd(out: Path) -> bool:
+    """Whether ``out`` is the current folder or one of its parents (never moved from under it)."""
+    here, there = Path.cwd().resolve(), out.resolve()
+    return here == there or there in here.parents
+
+
 def _swap(new: Path, out: Path) -> None:
-    """Put the folder ``new`` at ``out``; the user's own files in an old ``out`` move into it."""
+    """Put the folder ``new`` at ``out`` (absent, or holding only a previous run's outputs)."""
     if not out.exists():
         os.rename(new, out)
         return
@@ -128,10 +151,18 @@ def _swap(new: Path, out: Path) -> None:
     except BaseException:
         os.rename(old, out)
         raise
-    for entry in old.iterdir():
-        if entry.name not in OUTPUT_NAMES and not (out / entry.name).exists():
-            os.rename(entry, out / entry.name)
     shutil.rmtree(old, ignore_errors=True)
+
+
+def _merge(new: Path, out: Path) -> None:
+    """Move the files of ``new`` (a folder inside ``out``) into ``out``; remove the previous run's
+    outputs that the new set does not have."""
+    names = {e.name for e in new.iterdir()}
+    for name in sorted(names):
+        os.replace(new / name, out / name)
+    for name in OUTPUT_NAMES - names:
+        (out / name).unlink(missing_ok=True)
+    new.rmdir()
 
 
 def text_writer(text: str) -> Callable[[Path], None]:

@@ -117,3 +117,32 @@ def test_temporary_folders_of_a_killed_run_are_removed_after_an_hour(tmp_path, c
     assert _run(tmp_path, LANE, tmp_path / "out", "--no-plot") == 0
     assert _hidden(tmp_path) == [".out.old-recent"]  # a run under way elsewhere is left alone
     capsys.readouterr()
+
+
+def test_a_full_disk_leaves_a_folder_with_the_users_files_untouched(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "case"
+    out.mkdir()
+    (out / "photo.jpg").write_bytes(b"the user's")
+    assert _run(tmp_path, LANE, out, "--no-plot") == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+
+    def full_disk(path, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(outputs_module, "open", full_disk, raising=False)
+    assert _run(tmp_path, LANE, out, "--no-plot") == 1
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no temporary folder left in it either
+    assert _hidden(tmp_path) == []
+    capsys.readouterr()
+
+
+def test_out_as_the_current_folder_is_written_in_place(tmp_path, capsys, monkeypatch):
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    for _ in range(2):
+        assert _run(tmp_path, LANE, Path("."), "--no-plot") == 0
+    assert Path.cwd() == here and here.is_dir()  # never moved from under the user's shell
+    assert sorted(p.name for p in here.iterdir()) == SET
+    assert "wrote            trajectory.csv, tire_marks.csv, summary.json" in capsys.readouterr().out
