@@ -36,7 +36,7 @@ def simulation_report(result: object) -> str:
     sysu = r.problem.units
     fs = s["final_state"]
     lines = [
-        f"{s['problem']} - {s['vehicle']}",
+        f"{one_line(s['problem'])} - {one_line(s['vehicle'])}",  # names as text: no terminal codes
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu)}",
         f"  termination      {r.messages[-1]}",
         f"  travel distance  {display(s['travel_distance_m'], 'length', sysu)}",
@@ -67,7 +67,7 @@ def _simulate(args: argparse.Namespace) -> int:
     with _writing():
         paths = result.write(args.out, plot=not args.no_plot)
     print(simulation_report(result))
-    print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
+    print(f"  wrote            {one_line(', '.join(str(p) for p in paths.values()))}")
     return 0 if result.termination != "numerical_failure" else EXIT_RUN_FAILED
 
 
@@ -78,7 +78,7 @@ def reconstruction_report(rec: object) -> str:
     ci = s["initial_speed_ci95_mps"]
     band = f" (95 %: {display(ci[0], 'speed', sysu, 2)} to {display(ci[1], 'speed', sysu, 2)})" if ci else ""
     lines = [
-        f"{s['problem']} - reconstruction {s['status']} ({s['ipopt_status']}, {s['iterations']} iterations, "
+        f"{one_line(s['problem'])} - reconstruction {s['status']} ({s['ipopt_status']}, {s['iterations']} iterations, "
         f"solve {s['solve_time_s']:.2f} s, build {s['build_time_s']:.2f} s)",
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu, 2)}{band}",
         f"  unknowns         {', '.join(s['unknowns'])}",
@@ -128,8 +128,8 @@ def _reconstruct(args: argparse.Namespace) -> int:
             with _writing("--write-problem"):
                 paths["problem"] = rec.write_problem(args.write_problem)
         else:
-            print(f"  not written      {args.write_problem}: the reconstruction failed")
-    print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
+            print(f"  not written      {one_line(str(args.write_problem))}: the reconstruction failed")
+    print(f"  wrote            {one_line(', '.join(str(p) for p in paths.values()))}")
     return 0 if rec.success else EXIT_RUN_FAILED
 
 

@@ -146,3 +146,10 @@ def test_out_as_the_current_folder_is_written_in_place(tmp_path, capsys, monkeyp
     assert Path.cwd() == here and here.is_dir()  # never moved from under the user's shell
     assert sorted(p.name for p in here.iterdir()) == SET
     assert "wrote            trajectory.csv, tire_marks.csv, summary.json" in capsys.readouterr().out
+
+
+def test_names_in_the_report_are_escaped(tmp_path, capsys):
+    text = LANE.replace('name = "Lane change"', 'name = "clear\\u001b[2J\\nscreen"')
+    assert _run(tmp_path, text, tmp_path / "out", "--no-plot") == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "clear\\x1b[2J\\nscreen - BMW 320i (CommonRoad vehicle 2)"
