@@ -53,7 +53,7 @@ from .evidence import (
     Track,
 )
 from .files import read_text
-from .units import check_unit, finite_number, to_si
+from .units import check_unit, finite_number, shown, to_si
 
 if TYPE_CHECKING:  # for annotations only: the loader imports this module
     from .loader import Section
@@ -78,7 +78,7 @@ def _is_number(v: Any) -> bool:
 def _integer(sec: Section, k: str, default: int, lo: int, hi: int) -> int:
     v = sec.raw(k, default)
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise InputError(f"{sec.key(k)} = {v!r}: expected an integer {lo}..{hi}", field=sec.key(k))
+        raise InputError(f"{sec.key(k)} = {shown(v)}: expected an integer {lo}..{hi}", field=sec.key(k))
     return v
 
 
@@ -87,10 +87,10 @@ def _pair(sec: Section, k: str, kind: str, default: Any = None) -> tuple[float, 
     raw = sec.raw(k, default) if default is not None else sec.raw(k)
     key = sec.key(k)
     if not (isinstance(raw, list) and len(raw) == 2):
-        raise InputError(f"{key} = {raw!r}: expected [lower, upper], two quantities", field=key)
+        raise InputError(f"{key} = {shown(raw)}: expected [lower, upper], two quantities", field=key)
     lo, hi = (to_si(v, kind, f"{key}[{i}]") for i, v in enumerate(raw))
     if not lo < hi:
-        raise InputError(f"{key} = {raw!r}: expected lower < upper", field=key)
+        raise InputError(f"{key} = {shown(raw)}: expected lower < upper", field=key)
     return lo, hi
 
 
@@ -136,7 +136,7 @@ def _rate(raw: Any, kind: str, key: str) -> float:
         except InputError:
             pass
     example = "5 (1/s) or '500 %/s'" if kind == "fraction" else "'5000 N/s' or '1000 lb/s'"
-    raise InputError(f"{key} = {raw!r}: expected a {'lock-up' if kind == 'fraction' else 'force'} rate such as "
+    raise InputError(f"{key} = {shown(raw)}: expected a {'lock-up' if kind == 'fraction' else 'force'} rate such as "
                      f"{example}", field=key)
 
 
@@ -157,7 +157,7 @@ def _rate_scales(sec: Section, driver: DriverInputs | None) -> dict:
                 raise InputError(f"{exc} (the {name} commands are in {mode} mode, see driver.{name})",
                                  field=key) from None
         if not v > 0:
-            raise InputError(f"{key} = {raw!r}: expected a positive rate scale", field=key)
+            raise InputError(f"{key} = {shown(raw)}: expected a positive rate scale", field=key)
         out[name] = v
     sec.done()
     return out
@@ -173,22 +173,22 @@ def _reconstruction(sec: Section, simulation_end_time: float,
     key = sec.key("unknowns")
     unknowns = sec.raw("unknowns")
     if not (isinstance(unknowns, list) and all(isinstance(u, str) for u in unknowns)):
-        raise InputError(f"{key} = {unknowns!r}: expected a list of names from {', '.join(UNKNOWNS)}", field=key)
+        raise InputError(f"{key} = {shown(unknowns)}: expected a list of names from {', '.join(UNKNOWNS)}", field=key)
     smoothing = sec.raw("smoothing", [0.05, 0.01])
     if not (isinstance(smoothing, list) and all(_is_number(e) for e in smoothing)):
-        raise InputError(f"{sec.key('smoothing')} = {smoothing!r}: expected a list of numbers",
+        raise InputError(f"{sec.key('smoothing')} = {shown(smoothing)}: expected a list of numbers",
                          field=sec.key("smoothing"))
     horizon = sec.quantity("horizon", "time", None)
     if horizon is not None and not 0 < horizon <= 120:
-        raise InputError(f"{sec.key('horizon')} = {sec.raw('horizon')!r}: expected (0, 120] s",
+        raise InputError(f"{sec.key('horizon')} = {shown(sec.raw('horizon'))}: expected (0, 120] s",
                          field=sec.key("horizon"))
     tolerance = sec.number("tolerance", 1e-7, lo=0, hi=1)
     if tolerance == 0:
-        raise InputError(f"{sec.key('tolerance')} = {sec.raw('tolerance')!r}: expected a number in (0, 1]",
+        raise InputError(f"{sec.key('tolerance')} = {shown(sec.raw('tolerance'))}: expected a number in (0, 1]",
                          field=sec.key("tolerance"))
     known = sec.raw("known", [])
     if not (isinstance(known, list) and all(isinstance(u, str) for u in known)):
-        raise InputError(f"{sec.key('known')} = {known!r}: expected a list of names from {', '.join(UNKNOWNS)}",
+        raise InputError(f"{sec.key('known')} = {shown(known)}: expected a list of names from {', '.join(UNKNOWNS)}",
                          field=sec.key("known"))
     rate_scales = _rate_scales(sec.sub("rate_scales"), driver) if sec.has("rate_scales") else {}
     bounds = _bounds(sec.sub("bounds"), driver) if sec.has("bounds") else {}
@@ -222,14 +222,14 @@ class _Csv:
         key = sec.key("file")
         ref = sec.text("file")
         self.path = Path(base_dir) / ref
-        text = read_text(self.path, key, encoding="utf-8-sig", prefix=f"{key} = {ref!r}: ")
+        text = read_text(self.path, key, encoding="utf-8-sig", prefix=f"{key} = {shown(ref)}: ")
         try:
             rows = [(n, [c.strip() for c in r]) for n, r in enumerate(csv.reader(io.StringIO(text, newline="")),
                                                                       start=1) if any(c.strip() for c in r)]
         except csv.Error as exc:
-            raise InputError(f"{key} = {ref!r}: cannot read {self.path} ({exc})", field=key) from None
+            raise InputError(f"{key} = {shown(ref)}: cannot read {self.path} ({exc})", field=key) from None
         if len(rows) < 2:
-            raise InputError(f"{key} = {ref!r}: {self.path} has {'no header row' if not rows else 'no data rows'}; "
+            raise InputError(f"{key} = {shown(ref)}: {self.path} has {'no header row' if not rows else 'no data rows'}; "
                              f"expected a header row and one row per sample", field=key)
         (hn, self.header), self.rows = rows[0], rows[1:]
         for n, cells in self.rows:
@@ -244,16 +244,16 @@ class _Csv:
         check_unit(unit, kind, spec.key("unit"))
         factor = to_si(f"1 {unit}", kind, spec.key("unit"))
         if col not in self.header:
-            raise InputError(f"{spec.key('column')} = {col!r}: no such column in {self.path}; its header has "
+            raise InputError(f"{spec.key('column')} = {shown(col)}: no such column in {self.path}; its header has "
                              f"columns: {', '.join(map(repr, self.header))}", field=spec.key("column"))
         if self.header.count(col) > 1:
-            raise InputError(f"{spec.key('column')} = {col!r}: {self.path} has {self.header.count(col)} columns "
-                             f"named {col!r}", field=spec.key("column"))
+            raise InputError(f"{spec.key('column')} = {shown(col)}: {self.path} has {self.header.count(col)} columns "
+                             f"named {shown(col)}", field=spec.key("column"))
         j = self.header.index(col)
         out = np.empty(len(self.rows))
         for i, (n, cells) in enumerate(self.rows):
             cell = cells[j]
-            where = f"{self.path}: row {n}, column {col!r}"
+            where = f"{self.path}: row {n}, column {shown(col)}"
             if cell == "":
                 if times:
                     raise InputError(f"{where}: empty time cell ({spec.path}); every row needs a time",
@@ -263,15 +263,15 @@ class _Csv:
             try:
                 v = float(cell)
             except ValueError:
-                raise InputError(f"{where}: {cell!r} is not a number ({spec.path}); expected a number"
+                raise InputError(f"{where}: {shown(cell)} is not a number ({spec.path}); expected a number"
                                  f"{'' if times else ' or an empty cell'}", field=spec.path) from None
             if math.isinf(v) or (times and math.isnan(v)):
-                raise InputError(f"{where}: {cell!r} is not a finite number ({spec.path})", field=spec.path)
+                raise InputError(f"{where}: {shown(cell)} is not a finite number ({spec.path})", field=spec.path)
             out[i] = v * factor
             if times and i and not out[i] > out[i - 1]:
                 word = "duplicate" if out[i] == out[i - 1] else "unsorted"
                 pn, pcells = self.rows[i - 1]
-                raise InputError(f"{where}: {word} time {cell!r} (row {pn}: {pcells[j]!r}) ({spec.path}); expected "
+                raise InputError(f"{where}: {word} time {shown(cell)} (row {pn}: {shown(pcells[j])}) ({spec.path}); expected "
                                  f"strictly increasing times", field=spec.path)
         return out
 
@@ -280,7 +280,7 @@ class _Csv:
         raw = spec.raw("sigma")
         sigma = to_si(raw, kind, spec.key("sigma"))
         if not sigma > 0:
-            raise InputError(f"{spec.key('sigma')} = {raw!r}: expected a positive standard deviation",
+            raise InputError(f"{spec.key('sigma')} = {shown(raw)}: expected a positive standard deviation",
                              field=spec.key("sigma"))
         spec.done()
         return Channel(values, sigma, name=spec.path)
@@ -295,7 +295,7 @@ def _sigma(sec: Section, k: str, kind: str, default: str) -> float:
     raw = sec.raw(k, default)
     v = to_si(raw, kind, sec.key(k))
     if not v > 0:
-        raise InputError(f"{sec.key(k)} = {raw!r}: expected a positive standard deviation", field=sec.key(k))
+        raise InputError(f"{sec.key(k)} = {shown(raw)}: expected a positive standard deviation", field=sec.key(k))
     return v
 
 
@@ -317,7 +317,7 @@ def _track(sec: Section, base_dir: Path) -> Track:
                  ("yaw_rate", "angular_rate")) if k in ("x", "y") or sec.has(k)}
     raw = sec.raw("point", ["0 m", "0 m"])
     if not (isinstance(raw, list) and len(raw) == 2):
-        raise InputError(f"{sec.key('point')} = {raw!r}: expected [forward, right], two lengths",
+        raise InputError(f"{sec.key('point')} = {shown(raw)}: expected [forward, right], two lengths",
                          field=sec.key("point"))
     point = tuple(to_si(v, "length", f"{sec.key('point')}[{i}]") for i, v in enumerate(raw))
     sec.done()
@@ -347,7 +347,7 @@ def _edr(sec: Section, base_dir: Path, settings: ReconstructionSettings | None) 
         bounds, where = (offset - DEFAULT_EDR_OFFSET_HALF_RANGE_S, offset + DEFAULT_EDR_OFFSET_HALF_RANGE_S), "default"
     if not bounds[0] <= offset <= bounds[1]:
         k = sec.key("time_offset")
-        raise InputError(f"{k} = {sec.raw('time_offset')!r}: outside its bounds [{bounds[0]:g}, {bounds[1]:g}] s "
+        raise InputError(f"{k} = {shown(sec.raw('time_offset'))}: outside its bounds [{bounds[0]:g}, {bounds[1]:g}] s "
                          f"({where})", field=k)
     sec.done()
     return _dataclass(f.path, EdrSpeed, time, speed, time_offset_s=offset, offset_unknown=unknown,

@@ -50,7 +50,7 @@ class Section:
 
     def __init__(self, data: Any, path: str) -> None:
         if not isinstance(data, dict):
-            raise InputError(f"{path} = {data!r}: expected a table ([{path}])", field=path)
+            raise InputError(f"{path} = {shown(data)}: expected a table ([{path}])", field=path)
         self.data, self.path, self.used = data, path, set()
 
     def key(self, k: str) -> str:
@@ -67,7 +67,7 @@ class Section:
                 typo = self.misspelt(k)
                 if typo is not None:  # 'speeed' given for 'speed': the unknown key is the mistake (the
                     # table's other keys are not known yet: no list of them, which would be incomplete)
-                    raise InputError(f"{self.key(typo)}: unknown key; did you mean {k!r}?", field=self.key(typo))
+                    raise InputError(f"{self.key(typo)}: unknown key; did you mean {shown(k)}?", field=self.key(typo))
                 raise InputError(f"{self.key(k)}: missing required key", field=self.key(k))
             return default
         return self.data[k]
@@ -93,15 +93,15 @@ class Section:
     def text(self, k: str, default: Any = _REQUIRED, choices: tuple[str, ...] | None = None) -> str:
         v = self.raw(k, default)
         if not isinstance(v, str):
-            raise InputError(f"{self.key(k)} = {v!r}: expected a string", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected a string", field=self.key(k))
         if choices is not None and v not in choices:
-            raise InputError(f"{self.key(k)} = {v!r}: expected one of {', '.join(choices)}", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected one of {', '.join(choices)}", field=self.key(k))
         return v
 
     def boolean(self, k: str, default: Any = _REQUIRED) -> bool:
         v = self.raw(k, default)
         if not isinstance(v, bool):
-            raise InputError(f"{self.key(k)} = {v!r}: expected true or false", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected true or false", field=self.key(k))
         return v
 
     def sub(self, k: str, default: Any = _REQUIRED) -> "Section":
@@ -268,7 +268,7 @@ def _resolve_vehicle_file(ref: str, base: Path, field: str) -> Path:
         if cand.is_file():
             return cand
     names = ", ".join(sorted(p.stem for p in LIBRARY.glob("*.toml")))
-    raise InputError(f"{field} = {ref!r}: no such vehicle file (relative to {base}) or library vehicle; "
+    raise InputError(f"{field} = {shown(ref)}: no such vehicle file (relative to {base}) or library vehicle; "
                      f"library: {names}", field=field)
 
 
@@ -277,7 +277,7 @@ def _resolve_vehicle_file(ref: str, base: Path, field: str) -> Path:
 def _table(sec: Section, index_kind: str, index_unit: str, value: Callable[[Any, str], float]) -> Table:
     pts = sec.raw("points")
     if not isinstance(pts, list) or not pts:
-        raise InputError(f"{sec.key('points')} = {pts!r}: expected a list of [index, value] rows", field=sec.key("points"))
+        raise InputError(f"{sec.key('points')} = {shown(pts)}: expected a list of [index, value] rows", field=sec.key("points"))
     at, vals = [], []
     for i, row in enumerate(pts):
         f = f"{sec.key('points')}[{i}]"
@@ -313,13 +313,13 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
         if isinstance(entries, dict):
             entries = [entries]
         if not isinstance(entries, list):
-            raise InputError(f"driver.{kind} = {entries!r}: expected [[driver.{kind}]] tables", field=f"driver.{kind}")
+            raise InputError(f"driver.{kind} = {shown(entries)}: expected [[driver.{kind}]] tables", field=f"driver.{kind}")
         tables, modes = {}, {}
         for i, e in enumerate(entries):
             s = Section(e, f"driver.{kind}[{i}]")
             wheels = s.raw("wheels", list(WHEELS))
             if not isinstance(wheels, list) or not wheels or any(w not in WHEELS for w in wheels):
-                raise InputError(f"{s.key('wheels')} = {wheels!r}: expected a list of wheels from {', '.join(WHEELS)}",
+                raise InputError(f"{s.key('wheels')} = {shown(wheels)}: expected a list of wheels from {', '.join(WHEELS)}",
                                  field=s.key("wheels"))
             mode = s.text("mode", "lockup" if kind == "brake" else "force", ("lockup", "force"))
             unit = s.text("unit")
@@ -329,7 +329,7 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
             s.done()
             for w in wheels:
                 if w in tables:
-                    raise InputError(f"{s.key('wheels')}: wheel {w!r} already has a {kind} table", field=s.key("wheels"))
+                    raise InputError(f"{s.key('wheels')}: wheel {shown(w)} already has a {kind} table", field=s.key("wheels"))
                 tables[w], modes[w] = t, mode
         out[kind], out[f"{kind}_modes"] = tables, modes
     sec.done()
@@ -385,10 +385,10 @@ def _in_given_units(exc: InputError, path: Path) -> InputError:
     except InputError:
         return exc
     head, sep, tail = text.partition(": ")
-    if not isinstance(raw, str) or not sep or repr(raw) in head:
+    if not isinstance(raw, str) or not sep or shown(raw) in head:
         return exc
     value = head[len(field) + 3:]
-    return InputError(f"{field} = {raw!r} ({value}): {tail}", field=field)
+    return InputError(f"{field} = {shown(raw)} ({value}): {tail}", field=field)
 
 
 def _warn_unused_by_reconstruction(sec: Section, sim: SimulationControls, step_s: float) -> None:
@@ -420,7 +420,7 @@ def _load_problem(path: Path) -> Problem:
     vsec.used |= set(vsec.data)
     if ref is not None:
         if not isinstance(ref, str):
-            raise InputError(f"vehicle.file = {ref!r}: expected a path string", field="vehicle.file")
+            raise InputError(f"vehicle.file = {shown(ref)}: expected a path string", field="vehicle.file")
         base = read_toml(_resolve_vehicle_file(ref, path.parent, "vehicle.file"))
         tires_over = over.pop("tires", {})
         rolloff_over = over.pop("rolloff", None)
@@ -455,7 +455,7 @@ def _load_problem(path: Path) -> Problem:
     s = top.sub("simulation", {})
     li = s.raw("load_iterations", DEFAULT_LOAD_ITERATIONS)
     if isinstance(li, bool) or not isinstance(li, int):
-        raise InputError(f"simulation.load_iterations = {li!r}: expected an integer 1..50",
+        raise InputError(f"simulation.load_iterations = {shown(li)}: expected an integer 1..50",
                          field="simulation.load_iterations")
     sim = SimulationControls(
         timestep_s=s.quantity("timestep", "time", "1 ms"),
