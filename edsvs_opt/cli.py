@@ -4,23 +4,29 @@
 ``trajectory.csv``, ``tire_marks.csv``, ``summary.json`` and ``trajectory.png`` into DIR.
 ``edsvs-opt reconstruct PROBLEM.toml --out DIR`` solves a reconstruction and writes ``inputs.csv``,
 ``trajectory.csv`` (the exact replay), ``summary.json`` and ``reconstruction.png``; a failed solve
-writes its diagnostics and exits with status 3. Bad input prints one line naming the key and value,
-exits with status 2 and writes nothing.
+writes its diagnostics and exits with status 3. Bad input (including an ``--out`` that cannot be
+written, checked before the run) prints one line naming the key and value, exits with status 2 and
+writes nothing. Warnings are one line each; a failure to write the outputs (a full disk) is one line
+and exit status 1, the previous outputs untouched.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Sequence
 
-from .errors import InputError
+from .errors import InputError, one_line
 from .layout import WHEELS
 from .units import display
 
 EXIT_INPUT_ERROR = 2
 EXIT_RUN_FAILED = 3
+EXIT_WRITE_FAILED = 1
 
 
 def simulation_report(result: object) -> str:
@@ -30,7 +36,7 @@ def simulation_report(result: object) -> str:
     sysu = r.problem.units
     fs = s["final_state"]
     lines = [
-        f"{s['problem']} - {s['vehicle']}",
+        f"{one_line(s['problem'])} - {one_line(s['vehicle'])}",  # names as text: no terminal codes
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu)}",
         f"  termination      {r.messages[-1]}",
         f"  travel distance  {display(s['travel_distance_m'], 'length', sysu)}",
@@ -49,16 +55,19 @@ def simulation_report(result: object) -> str:
 
 def _simulate(args: argparse.Namespace) -> int:
     from .loader import load_problem
+    from .outputs import check_out_dir
     from .simulate import simulate
 
+    check_out_dir(args.out)
     problem = load_problem(args.problem)
     if problem.reconstruction is not None:
         print("note: a reconstruction problem: this runs its starting values ([initial] and the driver tables), "
               "not a reconstruction (use 'edsvs-opt reconstruct')")
     result = simulate(problem, compile=not args.no_compile)
-    paths = result.write(args.out, plot=not args.no_plot)
+    with _writing():
+        paths = result.write(args.out, plot=not args.no_plot)
     print(simulation_report(result))
-    print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
+    print(f"  wrote            {one_line(', '.join(str(p) for p in paths.values()))}")
     return 0 if result.termination != "numerical_failure" else EXIT_RUN_FAILED
 
 
@@ -69,7 +78,7 @@ def reconstruction_report(rec: object) -> str:
     ci = s["initial_speed_ci95_mps"]
     band = f" (95 %: {display(ci[0], 'speed', sysu, 2)} to {display(ci[1], 'speed', sysu, 2)})" if ci else ""
     lines = [
-        f"{s['problem']} - reconstruction {s['status']} ({s['ipopt_status']}, {s['iterations']} iterations, "
+        f"{one_line(s['problem'])} - reconstruction {s['status']} ({s['ipopt_status']}, {s['iterations']} iterations, "
         f"solve {s['solve_time_s']:.2f} s, build {s['build_time_s']:.2f} s)",
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu, 2)}{band}",
         f"  unknowns         {', '.join(s['unknowns'])}",
@@ -95,8 +104,12 @@ def reconstruction_report(rec: object) -> str:
 
 def _reconstruct(args: argparse.Namespace) -> int:
     from .loader import load_problem
+    from .outputs import check_out_dir, check_out_file
     from .reconstruction import reconstruct
 
+    check_out_dir(args.out)
+    if args.write_problem is not None:
+        check_out_file(args.write_problem, "--write-problem")
     problem = load_problem(args.problem)
     if problem.reconstruction is None:
         raise InputError(f"{args.problem}: no [reconstruction] section; expected a reconstruction problem "
@@ -107,14 +120,16 @@ def _reconstruct(args: argparse.Namespace) -> int:
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
 
     rec = reconstruct(problem, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)
-    paths = rec.write(args.out, plot=not args.no_plot)
+    with _writing():
+        paths = rec.write(args.out, plot=not args.no_plot)
     print(reconstruction_report(rec))
     if args.write_problem is not None:
         if rec.success:
-            paths["problem"] = rec.write_problem(args.write_problem)
+            with _writing("--write-problem"):
+                paths["problem"] = rec.write_problem(args.write_problem)
         else:
-            print(f"  not written      {args.write_problem}: the reconstruction failed")
-    print(f"  wrote            {', '.join(str(p) for p in paths.values())}")
+            print(f"  not written      {one_line(str(args.write_problem))}: the reconstruction failed")
+    print(f"  wrote            {one_line(', '.join(str(p) for p in paths.values()))}")
     return 0 if rec.success else EXIT_RUN_FAILED
 
 
@@ -143,11 +158,37 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``edsvs-opt``; returns the exit status."""
     args = parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return args.run(args)
+        except InputError as exc:
+            print(f"edsvs-opt: error: {one_line(str(exc))}", file=sys.stderr)
+            return EXIT_INPUT_ERROR
+        except WriteFailed as exc:
+            print(f"edsvs-opt: error: {one_line(str(exc))}", file=sys.stderr)
+            return EXIT_WRITE_FAILED
+
+
+class WriteFailed(Exception):
+    """Writing a run's outputs failed (a full disk); the previous outputs are untouched."""
+
+
+@contextmanager
+def _writing(what: str = "the outputs") -> Iterator[None]:
+    """Turn an OSError while writing ``what`` into one :class:`WriteFailed` line."""
     try:
-        return args.run(args)
-    except InputError as exc:
-        print(f"edsvs-opt: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT_ERROR
+        yield
+    except OSError as exc:
+        where = f" {exc.filename!r}" if isinstance(exc.filename, str) else ""
+        nothing = "nothing of this run was written" if what == "the outputs" else "not written"
+        raise WriteFailed(f"cannot write {what}{where}: {exc.strerror or exc}; {nothing}") from None
+
+
+def _show_warning(message: Warning | str, category: type, filename: str, lineno: int, file: object = None,
+                  line: str | None = None) -> None:
+    """A warning as one line on stderr: ``edsvs-opt: warning: ...``."""
+    print(f"edsvs-opt: warning: {one_line(str(message))}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -7,25 +7,42 @@ values raise :class:`InputError` naming the key path and the value. The schema i
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
+import warnings
+from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
 from .controls import DriverInputs, Table
-from .errors import InputError
+from .errors import InputError, InputWarning, unknown_key
 from .evidence_loader import _evidence, _reconstruction
+from .files import read_text
 from .layout import WHEELS
 from .model import DEFAULT_LOAD_ITERATIONS
 from .problem import InitialState, Problem, SimulationControls
 from .surface import Surface
-from .units import check_unit, slope_to_si, to_si
+from .units import check_unit, finite_number, shown, slope_to_si, to_si
 from .vehicle import RolloffTable, Tire, Vehicle, Wheels
 
-LIBRARY = Path(__file__).resolve().parents[1] / "problems" / "vehicles"
-"""The vehicle library shipped with the repository."""
+
+def _library() -> Path:
+    """The vehicle library: the package data ``edsvs_opt.vehicles`` (``problems/vehicles`` of the
+    repository), or that folder itself where an older editable install does not map the package."""
+    try:
+        return Path(str(resources.files("edsvs_opt.vehicles")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / "problems" / "vehicles"
+
+
+LIBRARY = _library()
+"""The vehicle library shipped with the package."""
 
 _REQUIRED = object()
+
+DEFAULT_END_TIME_S = 10.0
+"""``simulation.end_time`` when the problem has no ``[simulation]`` table."""
 
 
 class Section:
@@ -33,7 +50,7 @@ class Section:
 
     def __init__(self, data: Any, path: str) -> None:
         if not isinstance(data, dict):
-            raise InputError(f"{path} = {data!r}: expected a table ([{path}])", field=path)
+            raise InputError(f"{path} = {shown(data)}: expected a table ([{path}])", field=path)
         self.data, self.path, self.used = data, path, set()
 
     def key(self, k: str) -> str:
@@ -47,9 +64,20 @@ class Section:
         self.used.add(k)
         if k not in self.data:
             if default is _REQUIRED:
+                typo = self.misspelt(k)
+                if typo is not None:  # 'speeed' given for 'speed': the unknown key is the mistake (the
+                    # table's other keys are not known yet: no list of them, which would be incomplete)
+                    raise InputError(f"{self.key(typo)}: unknown key; did you mean {shown(k)}?", field=self.key(typo))
                 raise InputError(f"{self.key(k)}: missing required key", field=self.key(k))
             return default
         return self.data[k]
+
+    def misspelt(self, k: str) -> str | None:
+        """A key of the table, not (yet) asked for, that looks like a misspelling of ``k`` (one letter off:
+        close enough that no two keys of one table are as close)."""
+        others = [str(x) for x in self.data if x not in self.used]
+        hit = difflib.get_close_matches(k, others, n=1, cutoff=0.8)
+        return hit[0] if hit else None
 
     def quantity(self, k: str, kind: str, default: Any = _REQUIRED) -> float:
         v = self.raw(k, default)
@@ -57,23 +85,23 @@ class Section:
 
     def number(self, k: str, default: Any = _REQUIRED, lo: float = -math.inf, hi: float = math.inf) -> float:
         v = self.raw(k, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+        if not finite_number(v) or not (lo <= v <= hi):
             rng = "" if math.isinf(lo) and math.isinf(hi) else f" in [{lo:g}, {hi:g}]"
-            raise InputError(f"{self.key(k)} = {v!r}: expected a number{rng}", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected a finite number{rng}", field=self.key(k))
         return float(v)
 
     def text(self, k: str, default: Any = _REQUIRED, choices: tuple[str, ...] | None = None) -> str:
         v = self.raw(k, default)
         if not isinstance(v, str):
-            raise InputError(f"{self.key(k)} = {v!r}: expected a string", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected a string", field=self.key(k))
         if choices is not None and v not in choices:
-            raise InputError(f"{self.key(k)} = {v!r}: expected one of {', '.join(choices)}", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected one of {', '.join(choices)}", field=self.key(k))
         return v
 
     def boolean(self, k: str, default: Any = _REQUIRED) -> bool:
         v = self.raw(k, default)
         if not isinstance(v, bool):
-            raise InputError(f"{self.key(k)} = {v!r}: expected true or false", field=self.key(k))
+            raise InputError(f"{self.key(k)} = {shown(v)}: expected true or false", field=self.key(k))
         return v
 
     def sub(self, k: str, default: Any = _REQUIRED) -> "Section":
@@ -82,18 +110,74 @@ class Section:
     def done(self) -> None:
         extra = sorted(set(self.data) - self.used)
         if extra:
-            valid = ", ".join(sorted(self.used))
-            raise InputError(f"{self.key(extra[0])}: unknown key (valid keys here: {valid})", field=self.key(extra[0]))
+            raise unknown_key(self.key(extra[0]), extra[0], self.used)
+
+
+MAX_DEPTH = 16
+"""Deepest nesting of tables and arrays a problem or vehicle file may hold (real files need 4)."""
+
+MAX_TOML_BYTES = 5_000_000
+"""Largest problem or vehicle file read."""
+
+
+def _depth(data: Any) -> int:
+    """Nesting depth of parsed TOML (tables and arrays), without recursion."""
+    deepest, todo = 0, [(data, 1)]
+    while todo:
+        node, d = todo.pop()
+        deepest = max(deepest, d)
+        if d <= MAX_DEPTH:
+            todo += [(v, d + 1) for v in (node.values() if isinstance(node, dict) else node)
+                     if isinstance(v, (dict, list))]
+    return deepest
+
+
+def _duplicate_key(text: str) -> str:
+    """The key of the first line at which ``text`` redefines a value (``vehicle.mass``, line 38)."""
+    lines = text.splitlines(keepends=True)
+    lo, hi = 1, len(lines)  # the shortest prefix that fails so holds the duplicate in its last line
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            tomllib.loads("".join(lines[:mid]))
+            lo = mid + 1
+        except (tomllib.TOMLDecodeError, RecursionError, ValueError) as exc:
+            if "overwrite" in str(exc):
+                hi = mid
+            else:
+                lo = mid + 1
+    line = lines[lo - 1] if lines else ""
+    key = line.split("=", 1)[0].strip() if "=" in line else line.strip()
+    table = next((h.strip().strip("[]").strip() for h in reversed(lines[:lo - 1]) if h.lstrip().startswith("[")), "")
+    return f"{table + '.' if table else ''}{key}, line {lo}"
 
 
 def read_toml(path: Path) -> dict:
+    """The parsed TOML file ``path``: a regular UTF-8 file, valid TOML, at most :data:`MAX_DEPTH` deep.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it (a duplicated key by its name and line).
+    """
+    text = read_text(path, str(path), limit=MAX_TOML_BYTES)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"file not found: {path}", field=str(path)) from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        if "overwrite a value" in str(exc):
+            raise InputError(f"{path}: duplicate key {_duplicate_key(text)}; expected each key once",
+                             field=str(path)) from None
         raise InputError(f"{path}: not valid TOML ({exc})", field=str(path)) from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid TOML (nested too deeply; expected at most {MAX_DEPTH} levels)",
+                         field=str(path)) from None
+    except ValueError:  # an integer of more than 4300 digits (Python's limit of int(str))
+        raise InputError(f"{path}: not valid TOML (an integer of more than 4300 digits); expected a finite number",
+                         field=str(path)) from None
+    if _depth(data) > MAX_DEPTH:
+        raise InputError(f"{path}: nested too deeply; expected at most {MAX_DEPTH} levels of tables and arrays",
+                         field=str(path))
+    return data
 
 
 # ----------------------------------------------------------------------------------------------- vehicle
@@ -134,7 +218,7 @@ def vehicle_from_dict(data: dict, where: str = "vehicle") -> Vehicle:
         for k in merged:
             if k not in TIRE_KEYS:
                 src = f"tires.{w}" if k in tires.data.get(w, {}) else f"tires.{'front' if w[1] == 'f' else 'rear'}"
-                raise InputError(f"{src}.{k}: unknown key (valid keys here: {', '.join(TIRE_KEYS)})", field=f"{src}.{k}")
+                raise unknown_key(f"{src}.{k}", k, TIRE_KEYS)
         per[w] = _tire(Section(merged, f"tires.{w}"), f"tires.{w}")
     tires.done()
     rolloff = RolloffTable()
@@ -169,8 +253,8 @@ def vehicle_from_dict(data: dict, where: str = "vehicle") -> Vehicle:
 
 def _numbers(sec: Section, k: str) -> list[float]:
     v = sec.raw(k)
-    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise InputError(f"{sec.key(k)} = {v!r}: expected a list of numbers", field=sec.key(k))
+    if not isinstance(v, list) or not all(finite_number(x) for x in v):
+        raise InputError(f"{sec.key(k)} = {shown(v)}: expected a list of finite numbers", field=sec.key(k))
     return v
 
 
@@ -184,7 +268,7 @@ def _resolve_vehicle_file(ref: str, base: Path, field: str) -> Path:
         if cand.is_file():
             return cand
     names = ", ".join(sorted(p.stem for p in LIBRARY.glob("*.toml")))
-    raise InputError(f"{field} = {ref!r}: no such vehicle file (relative to {base}) or library vehicle; "
+    raise InputError(f"{field} = {shown(ref)}: no such vehicle file (relative to {base}) or library vehicle; "
                      f"library: {names}", field=field)
 
 
@@ -193,13 +277,12 @@ def _resolve_vehicle_file(ref: str, base: Path, field: str) -> Path:
 def _table(sec: Section, index_kind: str, index_unit: str, value: Callable[[Any, str], float]) -> Table:
     pts = sec.raw("points")
     if not isinstance(pts, list) or not pts:
-        raise InputError(f"{sec.key('points')} = {pts!r}: expected a list of [index, value] rows", field=sec.key("points"))
+        raise InputError(f"{sec.key('points')} = {shown(pts)}: expected a list of [index, value] rows", field=sec.key("points"))
     at, vals = [], []
     for i, row in enumerate(pts):
         f = f"{sec.key('points')}[{i}]"
-        if not (isinstance(row, list) and len(row) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                               for x in row)):
-            raise InputError(f"{f} = {row!r}: expected a row [index, value] of two numbers", field=f)
+        if not (isinstance(row, list) and len(row) == 2 and all(finite_number(x) for x in row)):
+            raise InputError(f"{f} = {shown(row)}: expected a row [index, value] of two finite numbers", field=f)
         at.append(to_si(f"{row[0]} {index_unit}", index_kind, f))
         vals.append(value(row[1], f))
     return Table(tuple(at), tuple(vals), where=sec.path)
@@ -230,13 +313,13 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
         if isinstance(entries, dict):
             entries = [entries]
         if not isinstance(entries, list):
-            raise InputError(f"driver.{kind} = {entries!r}: expected [[driver.{kind}]] tables", field=f"driver.{kind}")
+            raise InputError(f"driver.{kind} = {shown(entries)}: expected [[driver.{kind}]] tables", field=f"driver.{kind}")
         tables, modes = {}, {}
         for i, e in enumerate(entries):
             s = Section(e, f"driver.{kind}[{i}]")
             wheels = s.raw("wheels", list(WHEELS))
             if not isinstance(wheels, list) or not wheels or any(w not in WHEELS for w in wheels):
-                raise InputError(f"{s.key('wheels')} = {wheels!r}: expected a list of wheels from {', '.join(WHEELS)}",
+                raise InputError(f"{s.key('wheels')} = {shown(wheels)}: expected a list of wheels from {', '.join(WHEELS)}",
                                  field=s.key("wheels"))
             mode = s.text("mode", "lockup" if kind == "brake" else "force", ("lockup", "force"))
             unit = s.text("unit")
@@ -246,7 +329,7 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
             s.done()
             for w in wheels:
                 if w in tables:
-                    raise InputError(f"{s.key('wheels')}: wheel {w!r} already has a {kind} table", field=s.key("wheels"))
+                    raise InputError(f"{s.key('wheels')}: wheel {shown(w)} already has a {kind} table", field=s.key("wheels"))
                 tables[w], modes[w] = t, mode
         out[kind], out[f"{kind}_modes"] = tables, modes
     sec.done()
@@ -302,10 +385,25 @@ def _in_given_units(exc: InputError, path: Path) -> InputError:
     except InputError:
         return exc
     head, sep, tail = text.partition(": ")
-    if not isinstance(raw, str) or not sep or repr(raw) in head:
+    if not isinstance(raw, str) or not sep or shown(raw) in head:
         return exc
     value = head[len(field) + 3:]
-    return InputError(f"{field} = {raw!r} ({value}): {tail}", field=field)
+    return InputError(f"{field} = {shown(raw)} ({value}): {tail}", field=field)
+
+
+def _warn_unused_by_reconstruction(sec: Section, sim: SimulationControls, step_s: float) -> None:
+    """One warning per ``[simulation]`` key that a reconstruction does not use: its step is
+    horizon / (intervals * substeps), its rows are every step."""
+    if "timestep" in sec.data and not math.isclose(sim.timestep_s, step_s, rel_tol=1e-9):
+        warnings.warn(InputWarning(
+            f"simulation.timestep = {shown(sec.data['timestep'])}: not used by 'edsvs-opt reconstruct', whose step "
+            f"is horizon / (intervals * substeps) = {step_s:g} s; it sets the step of 'edsvs-opt simulate' only"),
+            stacklevel=3)
+    if "output_interval" in sec.data:
+        warnings.warn(InputWarning(
+            f"simulation.output_interval = {shown(sec.data['output_interval'])}: not used by 'edsvs-opt "
+            f"reconstruct', which writes a row per step ({step_s:g} s); it applies to 'edsvs-opt simulate' only"),
+            stacklevel=3)
 
 
 def _load_problem(path: Path) -> Problem:
@@ -322,7 +420,7 @@ def _load_problem(path: Path) -> Problem:
     vsec.used |= set(vsec.data)
     if ref is not None:
         if not isinstance(ref, str):
-            raise InputError(f"vehicle.file = {ref!r}: expected a path string", field="vehicle.file")
+            raise InputError(f"vehicle.file = {shown(ref)}: expected a path string", field="vehicle.file")
         base = read_toml(_resolve_vehicle_file(ref, path.parent, "vehicle.file"))
         tires_over = over.pop("tires", {})
         rolloff_over = over.pop("rolloff", None)
@@ -353,15 +451,16 @@ def _load_problem(path: Path) -> Problem:
 
     driver = _driver(top.sub("driver"), vehicle) if top.has("driver") else DriverInputs()
 
-    s = top.sub("simulation", {})  # its end_time is required
+    given = "simulation" in top.data  # without the table every default applies; in it, end_time is required
+    s = top.sub("simulation", {})
     li = s.raw("load_iterations", DEFAULT_LOAD_ITERATIONS)
     if isinstance(li, bool) or not isinstance(li, int):
-        raise InputError(f"simulation.load_iterations = {li!r}: expected an integer 1..50",
+        raise InputError(f"simulation.load_iterations = {shown(li)}: expected an integer 1..50",
                          field="simulation.load_iterations")
     sim = SimulationControls(
         timestep_s=s.quantity("timestep", "time", "1 ms"),
         output_interval_s=s.quantity("output_interval", "time", "10 ms"),
-        end_time_s=s.quantity("end_time", "time"),
+        end_time_s=s.quantity("end_time", "time", _REQUIRED if given else f"{DEFAULT_END_TIME_S:g} s"),
         rest_speed_mps=s.quantity("rest_speed", "speed", "0.02 m/s"),
         load_iterations=li,
     )
@@ -378,6 +477,7 @@ def _load_problem(path: Path) -> Problem:
         reconstruction = _reconstruction(top.sub("reconstruction"), sim.end_time_s, driver)
         evidence = _evidence(top.sub("evidence"), path.parent, reconstruction)
         reconstruction = reconstruction.with_pose_defaults(evidence)
+        _warn_unused_by_reconstruction(s, sim, reconstruction.timestep_s)
     top.done()
     return Problem(name=name, vehicle=vehicle, surface=surface, initial=initial, driver=driver, simulation=sim,
                    units=units, path=path, evidence=evidence, reconstruction=reconstruction)
