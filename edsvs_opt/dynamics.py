@@ -28,7 +28,7 @@ from .layout import INPUTS, OUTPUTS, STATES, WHEELS, Layout, View
 from .loads import (Geometry, chord_update, consistent_loads, converged_loads, newton_loads, newton_update,
                     wheel_loads)
 from .model import ModelStructure
-from .ops import EXACT, Exact, Smooth
+from .ops import EXACT, Exact, Smooth, sqrt0
 from .steering import front_wheel_angles
 from .surface import G_MPS2, gravity_vehicle_axes, roll_pitch
 from .tire import TireForces, TireParams, acute_slip_angle, tire_forces
@@ -127,7 +127,7 @@ def _solution(loads: tuple[Any, ...], per_tire: dict[str, tuple[TireForces, Any,
     """The :data:`LOAD_SOLUTION` of loads computed from the force sums ``iterate`` and the tire forces
     ``per_tire`` at them; the residual is ``|G(F) - F|``."""
     gx, gy = sum(o[1] for o in per_tire.values()), sum(o[2] for o in per_tire.values())
-    out: dict[str, Any] = {"load_residual_N": ca.sqrt((gx - iterate[0]) ** 2 + (gy - iterate[1]) ** 2),
+    out: dict[str, Any] = {"load_residual_N": sqrt0((gx - iterate[0]) ** 2 + (gy - iterate[1]) ** 2),
                            "load_fx_N": iterate[0], "load_fy_N": iterate[1], "load_gx_N": gx, "load_gy_N": gy}
     out |= dict(zip(NEWTON_INVERSE, inverse))
     for w, fz in zip(WHEELS, loads):

@@ -18,6 +18,8 @@ from typing import Any, Callable
 
 import casadi as ca
 
+from .ops import sqrt0
+
 
 @dataclass(frozen=True)
 class Geometry:
@@ -67,7 +69,7 @@ def consistent_loads(
     for _ in range(iterations):
         loads = wheel_loads(geo, fx, fy)
         fx_new, fy_new, payload = forces_at(loads)
-        residual = ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2)
+        residual = sqrt0((fx_new - fx) ** 2 + (fy_new - fy) ** 2)
         iterate = (fx, fy)
         fx, fy = fx_new, fy_new
     return loads, payload, residual, iterate
@@ -132,7 +134,7 @@ def newton_loads(
         fx, fy, *_ = newton_update(geo, wheel_forces, fx, fy)
     loads = wheel_loads(geo, fx, fy)
     fx_new, fy_new, payload = forces_at(loads)
-    return loads, payload, ca.sqrt((fx_new - fx) ** 2 + (fy_new - fy) ** 2), (fx, fy)
+    return loads, payload, sqrt0((fx_new - fx) ** 2 + (fy_new - fy) ** 2), (fx, fy)
 
 
 def converged_loads(iteration: ca.Function, data: list[Any], sol: Any, F: Any, tol: Any, residual_index: int,

@@ -16,6 +16,17 @@ from typing import Any
 import casadi as ca
 
 
+def sqrt0(z: Any) -> Any:
+    """``sqrt(z)`` for ``z >= 0`` whose derivative at ``z = 0`` is 0 instead of ``inf``.
+
+    The double-where pattern: the argument is guarded (1 where ``z <= 0``) as well as the result, so
+    the branch not taken never has an infinite partial that a zero seed would turn into ``0 * inf =
+    NaN`` in reverse mode. The value is ``sqrt(z)`` to the bit (``sqrt(0) = 0``).
+    """
+    positive = z > 0
+    return ca.if_else(positive, ca.sqrt(ca.if_else(positive, z, 1.0)), 0.0)
+
+
 class Exact:
     """EDSVS's branches, exactly."""
 
@@ -57,22 +68,31 @@ class Exact:
         return ca.if_else(x > 0, 1.0, 0.0)
 
     def norm2(self, x: Any, y: Any) -> Any:
-        return ca.sqrt(x * x + y * y)
+        """``sqrt(x^2 + y^2)``; its derivative at the origin is 0, not ``inf * 0`` (:func:`sqrt0`)."""
+        return sqrt0(x * x + y * y)
 
     def direction(self, x: Any, y: Any) -> tuple[Any, Any]:
-        """Unit vector ``(cos, sin)`` along ``(x, y)``; ``(0, 0)`` at the origin (no direction at rest)."""
-        n = ca.sqrt(x * x + y * y)
-        n = n + (n == 0)
+        """Unit vector ``(cos, sin)`` along ``(x, y)``; ``(0, 0)`` at the origin (no direction at rest).
+
+        The norm is guarded in its argument (double where): at the origin it is 1 by a branch whose
+        derivative is 0, so forward and reverse derivatives stay finite there.
+        """
+        n2 = x * x + y * y
+        moving = n2 > 0
+        n = ca.if_else(moving, ca.sqrt(ca.if_else(moving, n2, 1.0)), 1.0)
         return x / n, y / n
 
     def quadrant_angle(self, y: Any, x: Any) -> Any:
         """``atan2(y, x)`` for ``x, y >= 0`` (rad, 0 .. pi/2; 0 at the origin), as ``atan(y / x)``.
 
-        The same angle to a rounding (the ratio's), at about half the cost of libm's ``atan2``; the
-        guard makes ``x = 0`` give pi/2 (``atan`` of 1e300) and the origin 0. The smooth twin keeps
-        ``atan2``, whose derivative stays finite where ``x`` vanishes.
+        The same angle to a rounding (the ratio's), at about half the cost of libm's ``atan2``. Where
+        ``x < 1e-300`` the angle is pi/2 (``y > 0``) or 0 (the origin), by a branch of constants: the
+        division's argument is guarded too (double where), so the branch not taken has a finite
+        derivative and reverse mode gives no ``0 * inf``. The smooth twin keeps ``atan2``.
         """
-        return ca.atan(y / ca.fmax(x, 1e-300))
+        positive = x >= 1e-300
+        ratio = y / ca.if_else(positive, x, 1.0)
+        return ca.if_else(positive, ca.atan(ratio), ca.if_else(y > 0, 0.5 * ca.pi, 0.0))
 
     def full_angle(self, y: Any, x: Any, acute: Any) -> Any:
         """``atan2(y, x)`` over the full circle from ``acute = quadrant_angle(|y|, |x|)`` (rad), with no
