@@ -4,8 +4,10 @@
 ``trajectory.csv``, ``tire_marks.csv``, ``summary.json`` and ``trajectory.png`` into DIR.
 ``edsvs-opt reconstruct PROBLEM.toml --out DIR`` solves a reconstruction and writes ``inputs.csv``,
 ``trajectory.csv`` (the exact replay), ``summary.json`` and ``reconstruction.png``; a failed solve
-writes its diagnostics and exits with status 3. Bad input prints one line naming the key and value,
-exits with status 2 and writes nothing.
+writes its diagnostics and exits with status 3. ``edsvs-opt sweep PROBLEM.toml --vary PATH=SPEC
+--out DIR`` runs forward simulations over parameter grids or distributions
+(:mod:`edsvs_opt.sweep_cli`). Bad input prints one line naming the key and value, exits with status
+2 and writes nothing.
 """
 
 from __future__ import annotations
@@ -137,6 +139,9 @@ def parser() -> argparse.ArgumentParser:
                      help="also write the reconstructed motion as a problem file that 'simulate' replays")
     rec.add_argument("--quiet", action="store_true", help="no line per smoothing stage (the result is printed)")
     rec.set_defaults(run=_reconstruct)
+    from .sweep_cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return ap
 
 
