@@ -51,7 +51,7 @@ class Distribution:
     def __str__(self) -> str:
         return f"{self.name}({', '.join(str(a) for a in self.args)})"
 
-    def resolved(self, path: ParameterPath) -> "Distribution":
+    def resolved(self, path: ParameterPath) -> Distribution:
         """The same distribution in SI for ``path``, its arguments checked (an empty range is refused)."""
         where = f"vary[{path.path!r}] = {str(self)!r}"
         # a spread (sd) is a difference of values: parsed as a value of the same kind
@@ -104,22 +104,22 @@ def _mass(v: list[float]) -> float:
     return 0.5 * (math.erf((hi - m) / (s * math.sqrt(2))) - math.erf((lo - m) / (s * math.sqrt(2))))
 
 
-def Uniform(lo: Any, hi: Any) -> Distribution:  # noqa: N802 - a constructor
+def Uniform(lo: Any, hi: Any) -> Distribution:
     """Uniform on ``[lo, hi]`` (numbers in SI or quantity strings)."""
     return Distribution("uniform", (lo, hi))
 
 
-def Normal(mean: Any, sd: Any) -> Distribution:  # noqa: N802
+def Normal(mean: Any, sd: Any) -> Distribution:
     """Normal of ``mean`` and standard deviation ``sd``."""
     return Distribution("normal", (mean, sd))
 
 
-def TruncatedNormal(mean: Any, sd: Any, lo: Any, hi: Any) -> Distribution:  # noqa: N802
+def TruncatedNormal(mean: Any, sd: Any, lo: Any, hi: Any) -> Distribution:
     """Normal of ``mean`` and ``sd`` conditioned on ``[lo, hi]``."""
     return Distribution("truncnormal", (mean, sd, lo, hi))
 
 
-def Triangular(lo: Any, mode: Any, hi: Any) -> Distribution:  # noqa: N802
+def Triangular(lo: Any, mode: Any, hi: Any) -> Distribution:
     """Triangular on ``[lo, hi]`` with its peak at ``mode``."""
     return Distribution("triangular", (lo, mode, hi))
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Callable
+from typing import Any
 
 from .controls import DriverInputs, Table
 from .errors import InputError
@@ -73,6 +74,7 @@ class ParameterPath:
     linear: bool
     _get: Callable[[Problem], float]
     _set: Callable[[Problem, float], Problem]
+    _shift: Callable[[Problem, float], Problem] | None = None
 
     @property
     def column(self) -> str:
@@ -94,6 +96,13 @@ class ParameterPath:
         if not (isinstance(value, (int, float)) and math.isfinite(value)):
             raise InputError(f"{self.path} = {value!r}: expected a finite number", field=self.path)
         return self._set(problem, float(value))
+
+    def shift(self, problem: Problem, delta: float) -> Problem:
+        """A copy of ``problem`` with the value moved by ``delta`` (SI): every member of a tire group
+        by the same amount, from its own value (:meth:`set` makes them equal)."""
+        if self._shift is not None:
+            return self._shift(problem, float(delta))
+        return self.set(problem, self.get(problem) + float(delta))
 
     def parse(self, text: Any, field: str | None = None) -> float:
         """A user value with units ('45 mph', '3500 lb', 0.8) in SI; a plain number is SI."""
@@ -127,15 +136,16 @@ def _tire_path(path: str, group: str, key: str) -> ParameterPath:
     def get(p: Problem) -> float:
         return sum(getattr(p.vehicle.tires[w], name) for w in wheels) / len(wheels)
 
-    def set_(p: Problem, v: float) -> Problem:
+    def moved(p: Problem, v: float, shift: bool) -> Problem:
         tires: dict[str, Tire] = {w: p.vehicle.tires[w] for w in WHEELS}
         for w in wheels:
-            tires[w] = replace(tires[w], **{name: v})
+            tires[w] = replace(tires[w], **{name: getattr(tires[w], name) + v if shift else v})
         vehicle: Vehicle = replace(p.vehicle, tires=Wheels(**tires))
         return replace(p, vehicle=vehicle)
 
     # antilock switches a model branch on or off at 0, so it is not differentiable there
-    return ParameterPath(path, kind, key != "antilock", get, set_)
+    return ParameterPath(path, kind, key != "antilock", get, lambda p, v: moved(p, v, False),
+                         lambda p, v: moved(p, v, True))
 
 
 def _initial_path(path: str, key: str) -> ParameterPath:

@@ -22,10 +22,11 @@ import multiprocessing
 import os
 import sys
 import warnings
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -198,7 +199,7 @@ class Journal:
                 self.path.unlink()
         if not self.path.exists():
             self.path.write_text(json.dumps({"sweep": fingerprint}) + "\n")
-        self.fh = open(self.path, "a", encoding="utf-8")
+        self.fh = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - open for the sweep, closed by close()
 
     def add(self, i: int, row: dict[str, Any]) -> None:
         self.fh.write(json.dumps({"sample": i, "row": row}) + "\n")

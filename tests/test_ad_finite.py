@@ -4,6 +4,7 @@ and the guarded operators give the old values to the bit."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -13,8 +14,6 @@ import edsvs_opt
 from edsvs_opt.integrator import step_function
 from edsvs_opt.ops import EXACT, sqrt0
 from edsvs_opt.simulate import model_structure, problem_params
-
-from dataclasses import replace
 
 POINTS = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (3.0, 4.0), (1e-310, 1.0), (0.6, 0.8), (1e-200, 1e-200),
           (2.5e-301, 1.0), (1.0, 1e-320)]
