@@ -90,8 +90,9 @@ class Distribution:
     def support(self) -> tuple[float, float]:
         """The interval that holds every draw (SI)."""
         a = [float(x) for x in self.args]
-        return {"uniform": (a[0], a[1]), "normal": (-math.inf, math.inf), "truncnormal": (a[2], a[3]),
-                "triangular": (a[0], a[2])}[self.name]
+        if self.name == "normal":
+            return -math.inf, math.inf
+        return (a[2], a[3]) if self.name == "truncnormal" else (a[0], a[-1])
 
 
 _SIGNATURE = {"uniform": "lo, hi", "normal": "mean, sd", "truncnormal": "mean, sd, lo, hi",
