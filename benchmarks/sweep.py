@@ -1,0 +1,135 @@
+"""Sweep benchmark: 1,000 forward runs through ``edsvs_opt.sweep`` against a loop of ``simulate``.
+
+The manoeuvre is braking in a turn (``problems/braking_in_turn.toml``: a steady steer, 70 % / 90 %
+lock-up from 1 s) run to at most 5 s at its 1 ms step, each sample ending at its own event (most
+stop at rest before 5 s). The samples are 1,000 draws (seed 1) of the friction factor
+(``uniform(0.7, 1.0)``) and the mass (``normal(1300 kg, 50 kg)``). Measured in one run:
+
+* ``sweep_s``: ``sweep(problem, vary, samples=1000, seed=1)`` with its default executor (a process
+  pool over the machine's cores, ``workers``), its start-up included;
+* ``loop_s``: the same 1,000 problems run one by one by ``simulate`` in this process, after a
+  warm-up; ``sweep_over_loop`` = loop_s / sweep_s. Both tables must agree to the bit (travel
+  distance, final state), else the exit status is 1;
+* ``sensitivity_fd_max_rel_err``: the derivatives of the outcomes (rest position, heading, travel,
+  peak lateral acceleration) of the locked-wheel stop (``problems/braking_locked.toml``) with
+  respect to the friction factor, the initial speed and the front cornering stiffness, reverse mode,
+  against central differences of the same outcome Function (largest error relative to each
+  outcome's largest scaled derivative); ``sensitivity_closed_form_rel_err`` against
+  d(v^2 / (2 mu_s f g))/df; ``sensitivity_s`` the reverse-mode Jacobian's time and
+  ``sensitivity_fwd_rev_max_rel_diff`` forward against reverse.
+
+``linearised_s`` and ``monte_carlo_200_s`` (the reconstruction's intervals) are printed as ``nan``:
+they belong to the reconstruction half of issue 9. The last line is ``key=value`` pairs
+(:func:`report.finish`); nothing asserts a speed. ``--quick`` runs 40 samples.
+
+Run from anywhere: ``python benchmarks/sweep.py [--quick] [--samples N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+
+import edsvs_opt  # noqa: E402
+from edsvs_opt.sensitivity import DEFAULT_OUTCOMES, outcome_function  # noqa: E402
+from edsvs_opt.sweep import plan_sweep, sweep  # noqa: E402
+from report import finish  # noqa: E402
+
+VARY = {"surface.friction_factor": "uniform(0.7, 1.0)", "vehicle.mass": "normal(1300 kg, 50 kg)"}
+G = 9.80665
+
+
+def manoeuvre() -> edsvs_opt.Problem:
+    problem = edsvs_opt.load_problem(ROOT / "problems" / "braking_in_turn.toml")
+    return replace(problem, simulation=replace(problem.simulation, end_time_s=5.0, timestep_s=1e-3))
+
+
+def sensitivity_check() -> dict[str, float]:
+    problem = edsvs_opt.load_problem(ROOT / "problems" / "braking_locked.toml")
+    wrt = ["surface.friction_factor", "initial.speed", "vehicle.tires.front.cornering_stiffness"]
+    of = outcome_function(problem, DEFAULT_OUTCOMES, wrt)
+    t0 = time.perf_counter()
+    rev = of.jacobian("reverse")
+    t_rev = time.perf_counter() - t0
+    fwd = of.jacobian("forward")
+    fd = np.empty_like(rev)
+    for j, t in enumerate(of.theta0):
+        h = 1e-4 * abs(t)
+        e = np.zeros(len(wrt))
+        e[j] = h
+        fd[:, j] = (of.values(of.theta0 + e) - of.values(of.theta0 - e)) / (2 * h)
+    scale = np.abs(rev * of.theta0).max(axis=1, keepdims=True)
+    scale[scale == 0] = 1.0  # an outcome nothing moves (the lateral position of a straight stop)
+    v, mu = problem.initial.speed_mps, problem.vehicle.tires.lf.mu_slide
+    closed = -v**2 / (2 * mu * G)
+    d_travel = rev[of.outcomes.index("travel_distance_m"), 0]
+    return {"sensitivity_fd_max_rel_err": float((np.abs(fd - rev) * of.theta0 / scale).max()),
+            "sensitivity_fwd_rev_max_rel_diff": float((np.abs(fwd - rev) * of.theta0 / scale).max()),
+            "sensitivity_closed_form_rel_err": float(abs(d_travel - closed) / abs(closed)),
+            "sensitivity_s": t_rev, "nan_in_jacobian": float(np.isnan(rev).any() or np.isnan(fwd).any())}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="40 samples (a smoke run)")
+    ap.add_argument("--samples", type=int, default=None, help="samples (default 1000)")
+    args = ap.parse_args()
+    n = args.samples or (40 if args.quick else 1000)
+    problem = manoeuvre()
+    failures: list[str] = []
+
+    edsvs_opt.simulate(problem)  # warm-up: the library is loaded (and compiled if the cache is empty)
+    t0 = time.perf_counter()
+    table = sweep(problem, VARY, samples=n, seed=1, progress=False)
+    sweep_s = time.perf_counter() - t0
+    workers = os.cpu_count() or 1
+
+    plan = plan_sweep(problem, VARY, n, 1)
+    t0 = time.perf_counter()
+    loop = [edsvs_opt.simulate(plan.problem_at(problem, i)).summary() for i in range(n)]
+    loop_s = time.perf_counter() - t0
+    travel = np.array([s["travel_distance_m"] for s in loop])
+    heading = np.array([s["final_state"]["heading_deg"] for s in loop])
+    if not (np.array_equal(travel, table["travel_distance_m"].to_numpy())
+            and np.array_equal(heading, table["final_state.heading_deg"].to_numpy())):
+        failures.append("the sweep's table differs from the loop of simulate")
+    terms = table["termination"].value_counts().to_dict()
+    steps = float(np.sum(table["termination_time_s"].to_numpy()) / problem.simulation.timestep_s)
+
+    sens = sensitivity_check()
+    if sens["nan_in_jacobian"]:
+        failures.append("NaN in a sensitivity Jacobian")
+    print(f"{n} runs of {problem.name} (at most 5 s at 1 ms; {terms}; {steps / n:.0f} steps per run on average)")
+    print(f"  sweep, default executor ({workers} workers): {sweep_s:.2f} s ({n / sweep_s:.0f} runs/s)")
+    print(f"  loop of simulate:                   {loop_s:.2f} s ({n / loop_s:.0f} runs/s, "
+          f"{steps / loop_s:,.0f} steps/s)")
+    print(f"  sweep / loop speed-up:              {loop_s / sweep_s:.2f}")
+    print(f"  sensitivities (locked stop, reverse mode, {sens['sensitivity_s']:.2f} s): max error against central "
+          f"differences {sens['sensitivity_fd_max_rel_err']:.1e}, against the closed form "
+          f"{sens['sensitivity_closed_form_rel_err']:.1e}, forward vs reverse "
+          f"{sens['sensitivity_fwd_rev_max_rel_diff']:.1e}")
+    kv = {"samples": str(n), "sweep_s": f"{sweep_s:.3f}", "loop_s": f"{loop_s:.3f}",
+          "sweep_over_loop": f"{loop_s / sweep_s:.3f}", "workers": str(workers),
+          "steps_per_run": f"{steps / n:.0f}",
+          "sensitivity_fd_max_rel_err": f"{sens['sensitivity_fd_max_rel_err']:.3e}",
+          "sensitivity_closed_form_rel_err": f"{sens['sensitivity_closed_form_rel_err']:.3e}",
+          "sensitivity_fwd_rev_max_rel_diff": f"{sens['sensitivity_fwd_rev_max_rel_diff']:.3e}",
+          "sensitivity_s": f"{sens['sensitivity_s']:.3f}",
+          "linearised_s": "nan", "monte_carlo_200_s": "nan",
+          "target_sweep_over_loop": "1.7", "target_sweep_s": "10"}
+    return finish(kv, failures)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
