@@ -1,6 +1,6 @@
-"""The benchmarks run and report: ``benchmarks/forward.py --quick``, ``benchmarks/reconstruct.py --quick`` and
-``benchmarks/sweep.py --quick`` exit 0 and their last lines are ``key=value`` pairs with the required keys. No speed is asserted (timings
-depend on the machine)."""
+"""The benchmarks run and report: ``benchmarks/forward.py --quick``, ``benchmarks/reconstruct.py --quick``
+and ``benchmarks/sweep.py --quick`` exit 0 and their last lines are ``key=value`` pairs with the required
+keys. No speed is asserted (timings depend on the machine)."""
 
 import os
 import subprocess
