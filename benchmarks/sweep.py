@@ -43,7 +43,7 @@ import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
 from edsvs_opt.sensitivity import DEFAULT_OUTCOMES, outcome_function  # noqa: E402
-from edsvs_opt.sweep import plan_sweep, sweep  # noqa: E402
+from edsvs_opt.sweeps import plan_sweep, sweep  # noqa: E402
 from report import finish  # noqa: E402
 
 VARY = {"surface.friction_factor": "uniform(0.7, 1.0)", "vehicle.mass": "normal(1300 kg, 50 kg)"}

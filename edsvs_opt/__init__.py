@@ -6,6 +6,8 @@ Quick use::
     problem = edsvs_opt.load_problem("problems/lane_change.toml")
     result = edsvs_opt.simulate(problem)
     result.write("out/lane_change")
+    table = edsvs_opt.sweep(problem, {"surface.friction_factor": "uniform(0.6, 0.9)"}, samples=400, seed=1)
+    ranked = edsvs_opt.sensitivities(problem, ["travel_distance_m"], ["surface.friction_factor", "vehicle.mass"])
 """
 
 from .errors import InputError
@@ -13,10 +15,14 @@ from .loader import load_problem, load_vehicle
 from .problem import InitialState, Problem, SimulationControls
 from .simulate import simulate
 from .reconstruction import Reconstruction, reconstruct
+from .distributions import Distribution, Normal, Triangular, TruncatedNormal, Uniform
+from .sensitivity import sensitivities
+from .sweeps import sweep
 from .surface import Surface
 from .vehicle import Tire, Vehicle, Wheels
 
 __version__ = "0.1.0"
 
 __all__ = ["InputError", "load_problem", "load_vehicle", "simulate", "reconstruct", "Reconstruction", "Problem", "InitialState",
-           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "__version__"]
+           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "sweep", "sensitivities", "Distribution",
+           "Uniform", "Normal", "TruncatedNormal", "Triangular", "__version__"]

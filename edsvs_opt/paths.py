@@ -5,7 +5,7 @@ A path such as ``surface.friction_factor``, ``vehicle.mass``, ``vehicle.tires.fr
 or a driver table's scale, several that move together). :func:`parameter_path` resolves a path to a
 :class:`ParameterPath`, which reads the value (SI) and gives a copy of the problem with another value,
 validated again by the problem's dataclasses, so an impossible value gets the loader's error. Sweeps
-(:mod:`edsvs_opt.sweep`) and sensitivities (:mod:`edsvs_opt.sensitivity`) use the same paths.
+(:mod:`edsvs_opt.sweeps`) and sensitivities (:mod:`edsvs_opt.sensitivity`) use the same paths.
 """
 
 from __future__ import annotations

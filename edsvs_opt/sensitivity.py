@@ -256,7 +256,7 @@ def sensitivities(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOMES, 
         parameter_value``: the outcome's change per unit relative change of the parameter),
         ``elasticity`` (``scaled / outcome_value``: % per %; NaN where the outcome is 0) and ``rank``.
     """
-    from .sweep import _pandas
+    from .sweeps import _pandas
 
     pd = _pandas()
     of = outcome_function(problem, outcomes, wrt)

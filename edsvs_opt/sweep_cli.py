@@ -59,7 +59,7 @@ def sweep_report(table: Any, units: str) -> str:
 def run(args: argparse.Namespace) -> int:
     """The ``sweep`` subcommand."""
     from .loader import load_problem
-    from .sweep import TABLE, sweep
+    from .sweeps import TABLE, sweep
 
     vary = parse_vary(args.vary)
     problem = load_problem(args.problem)

@@ -13,8 +13,8 @@ import pytest
 
 import edsvs_opt
 from edsvs_opt import InputError
-from edsvs_opt import sweep as sweep_module
-from edsvs_opt.sweep import JOURNAL, TABLE, flat_summary, plan_sweep, sweep
+from edsvs_opt import sweeps as sweep_module
+from edsvs_opt.sweeps import JOURNAL, TABLE, flat_summary, plan_sweep, sweep
 
 G = 9.80665
 MPH = 0.44704

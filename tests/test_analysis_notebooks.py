@@ -1,0 +1,117 @@
+"""The analysis notebooks run top to bottom through a real Jupyter kernel (nbclient), are stored without
+outputs, and their numbers are the physics: each run appends one cell (not stored) that prints what
+the checks below read, as JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = {"tour": ROOT / "notebooks" / "tire_model_tour.ipynb",
+             "uncertainty": ROOT / "notebooks" / "speed_range_uncertainty.ipynb"}
+G = 9.80665
+MPH = 0.44704
+FT = 0.3048
+
+REPORT = {
+    "tour": '''
+import json as _json
+_s = summary_table
+print("REPORT" + _json.dumps({
+    "mu_p": tire.mu_peak, "mu_s": tire.mu_slide, "c_alpha": tire.cornering_stiffness_N_per_rad,
+    "peak_fy": {str(k): float(-c["fy_N"].min()) for k, c in curves.groupby("load_N")},
+    "secant_fy": {str(k): float(-c["fy_N"].iloc[1] / np.radians(c["alpha_deg"].iloc[1]))
+                  for k, c in curves.groupby("load_N")},
+    "alpha1_rad": float(np.radians(curves["alpha_deg"].iloc[1])),
+    "first_locked": float(first_locked),
+    "fx_locked": float(lockup_table["fx_N"].iloc[-1]), "fy_locked": float(lockup_table["fy_N"].iloc[-1]),
+    "terminations": list(_s["termination"]), "heading": list(_s["heading_deg"]),
+    "marks_ft": list(_s["tire_marks_ft"]), "figures": len(plt.get_fignums())}))
+''',
+    "uncertainty": '''
+import json as _json
+print("REPORT" + _json.dumps({
+    "samples": len(mc), "rest": len(rest), "linear_sd_m": linear_sd_m, "mc_sd_m": mc_sd_m,
+    "ranks": sens[sens["outcome"] == "travel_distance_m"]["parameter"].tolist(),
+    "elasticity_f": float(travel.set_index("parameter").loc["surface.friction_factor", "elasticity"]),
+    "derivative_f": float(d_dtheta["surface.friction_factor"]),
+    "mc_slope_f": float(np.polyfit(rest["surface.friction_factor"], rest["travel_distance_m"], 1)[0]),
+    "speed_range_mph": [float(x) for x in speed_range_mph],
+    "closed_range_mph": [float(x) for x in np.quantile(closed_mph, [0.025, 0.5, 0.975])],
+    "f_in_range": bool(mc["surface.friction_factor"].between(0.7, 1.0).all()),
+    "figures": len(plt.get_fignums())}))
+''',
+}
+
+
+def _clean(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+@pytest.mark.parametrize("name", list(NOTEBOOKS))
+def test_notebook_is_stored_without_outputs(name):
+    nb = _clean(NOTEBOOKS[name])
+    assert nb["nbformat"] == 4
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    assert code and nb["cells"][0]["cell_type"] == "markdown", "opens with what it shows"
+    for i, cell in enumerate(code):
+        assert cell.get("outputs") == [] and cell.get("execution_count") is None, f"code cell {i} has outputs"
+
+
+@pytest.fixture(scope="module", params=list(NOTEBOOKS))
+def executed(request):
+    """The notebook run by a real kernel from the repo root, with the report cell appended."""
+    name = request.param
+    nb = nbformat.read(NOTEBOOKS[name], as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell(REPORT[name]))
+    client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+                                     resources={"metadata": {"path": str(ROOT)}})
+    t0 = time.perf_counter()
+    client.execute()
+    seconds = time.perf_counter() - t0
+    text = "".join(o.get("text", "") for o in nb.cells[-1].outputs if o.get("output_type") == "stream")
+    line = next(x for x in text.splitlines() if x.startswith("REPORT"))
+    return name, json.loads(line[len("REPORT"):]), seconds
+
+
+def test_notebook_runs_and_its_numbers_are_the_physics(executed):
+    name, r, seconds = executed
+    assert seconds < 120, f"{name}: {seconds:.0f} s"
+    assert r["figures"] >= 3
+    if name == "tour":
+        for load, peak in r["peak_fy"].items():  # the Fiala curve saturates at mu_p F_z
+            assert peak == pytest.approx(r["mu_p"] * float(load), rel=1e-6)
+        a1 = r["alpha1_rad"]
+        for load, secant in r["secant_fy"].items():  # and starts as the cubic of the cornering stiffness
+            ab = r["c_alpha"] * math.sin(a1) / (r["mu_p"] * float(load))
+            fiala = r["mu_p"] * float(load) * (ab - ab * ab / 3 + ab**3 / 27)
+            assert secant == pytest.approx(fiala / a1, rel=1e-9)
+            assert secant == pytest.approx(r["c_alpha"], rel=0.05)
+        # the wheel locks once the demand reaches mu_p (1 - 1.72 alpha) F_z, then slides at mu_s F_z
+        alpha = math.radians(4.0)
+        assert r["first_locked"] == pytest.approx(1 - 1.72 * alpha, abs=0.011)
+        assert math.hypot(r["fx_locked"], r["fy_locked"]) == pytest.approx(r["mu_s"] * 4000.0, rel=1e-6)
+        assert r["fy_locked"] == pytest.approx(-r["mu_s"] * 4000.0 * math.sin(alpha), rel=1e-6)
+        assert r["terminations"] == ["at_rest", "at_rest"]
+        assert abs(r["heading"][1]) < abs(r["heading"][0]) - 20  # antilock: less rotation
+        assert r["marks_ft"][0] > r["marks_ft"][1] > 0
+    else:
+        assert r["samples"] == 200 and r["rest"] >= 190 and r["f_in_range"]
+        # the linearised spread matches the Monte Carlo's (first order about the centre)
+        assert r["linear_sd_m"] == pytest.approx(r["mc_sd_m"], rel=0.15)
+        assert r["ranks"][0] in ("surface.friction_factor", "initial.speed")
+        # the braking part of the travel goes as 1/f; the first second, at 50 mph, does not depend on f
+        assert -1.0 < r["elasticity_f"] < -0.3
+        # the AD derivative is the slope of the Monte Carlo's travel against its friction draws
+        assert r["derivative_f"] == pytest.approx(r["mc_slope_f"], rel=0.1)
+        # the speed read off the simulated grid is the closed form's, to the grid's interpolation
+        for got, want in zip(r["speed_range_mph"], r["closed_range_mph"]):
+            assert got == pytest.approx(want, rel=0.01)
