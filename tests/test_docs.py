@@ -32,3 +32,20 @@ def test_problem_files_complete_example_ends_as_documented(tmp_path):
     assert claim.group(1) in res.messages
     assert res.termination_time_s == pytest.approx(float(claim.group(2)), abs=5e-4)
     assert res.summary()["travel_distance_m"] / FT == pytest.approx(float(claim.group(3)), abs=0.05)
+
+
+def test_analysis_page_lists_every_parameter_path():
+    """docs/analysis.md's table names every path ``parameter_path`` accepts (tire groups as <sel>,
+    wheels of a driver table as <wheel>)."""
+    from edsvs_opt.paths import TIRE_GROUPS, valid_paths
+
+    text = (DOCS / "analysis.md").read_text()
+    for path in valid_paths():
+        parts = path.split(".")
+        if parts[:2] == ["vehicle", "tires"]:
+            if parts[2] not in TIRE_GROUPS:
+                raise AssertionError(path)
+            parts[2] = "<sel>"
+        if parts[0] == "driver" and len(parts) == 4:
+            parts[2] = "<wheel>"
+        assert f"`{'.'.join(parts)}`" in text, path
