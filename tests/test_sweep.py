@@ -75,6 +75,19 @@ def test_a_dask_cluster_runs_the_sweep_unchanged(reference, locked, processes):
     assert table.equals(reference)
 
 
+def test_a_worker_without_a_compile_cache_builds_its_own_model(reference, locked, tmp_path, monkeypatch):
+    """Workers of another machine have no cache: here they start with an empty one (their environment
+    is this process's at their start) and must compile the model themselves from what the task carries."""
+    distributed = pytest.importorskip("dask.distributed")
+    empty = tmp_path / "worker_cache"
+    monkeypatch.setenv("EDSVS_OPT_CACHE", str(empty))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
+        table = sweep(locked, FRICTION, samples=6, seed=3, executor=client.get_executor())
+    assert table.equals(reference)
+    assert list(empty.glob("edsvs_*.so")), "the worker compiled its own library"
+
+
 def test_a_task_carries_no_path_on_the_clients_disk(locked, monkeypatch):
     seen = []
     real = sweep_module.run_samples
