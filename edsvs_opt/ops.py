@@ -27,6 +27,18 @@ def sqrt0(z: Any) -> Any:
     return ca.if_else(positive, ca.sqrt(ca.if_else(positive, z, 1.0)), 0.0)
 
 
+def atan2_0(y: Any, x: Any) -> Any:
+    """``atan2(y, x)``, 0 at the origin, with finite derivatives there (0) in both AD modes.
+
+    ``atan2``'s partials ``x / (x^2 + y^2)`` are ``0 / 0`` at the origin; the arguments are guarded
+    there (double where: ``atan2(0, 1) = 0``), so a zero seed never meets a NaN partial. "The origin"
+    is where ``x^2 + y^2`` is 0 in floating point (``|(x, y)| < 1e-154``), the same test that keeps
+    the partials finite; elsewhere the value is ``atan2``'s to the bit.
+    """
+    moving = x * x + y * y > 0
+    return ca.atan2(ca.if_else(moving, y, 0.0), ca.if_else(moving, x, 1.0))
+
+
 class Exact:
     """EDSVS's branches, exactly."""
 
@@ -148,10 +160,10 @@ class Smooth(Exact):
         return x / n, y / n
 
     def quadrant_angle(self, y: Any, x: Any) -> Any:
-        return ca.atan2(y, x)
+        return atan2_0(y, x)
 
     def full_angle(self, y: Any, x: Any, acute: Any) -> Any:
-        return ca.atan2(y, x)
+        return atan2_0(y, x)
 
 
 EXACT = Exact()

@@ -76,3 +76,31 @@ def test_reverse_mode_of_a_locked_wheel_step_is_finite_and_matches_forward(toler
     assert np.isfinite(rev).all()
     assert rev[k] == pytest.approx(fwd[0], rel=1e-12)
     assert fwd[0] < 0  # more friction, less distance in the first millisecond
+
+
+@pytest.mark.parametrize("x, y", POINTS + [(-1.0, 0.5), (-0.3, -0.7), (0.2, -1e-12)])
+def test_guarded_atan2_is_atan2_away_from_the_origin(x, y):
+    from edsvs_opt.ops import atan2_0
+
+    # 0 where x^2 + y^2 underflows (|(x, y)| < 1e-154: the origin to the model), else atan2 to the bit
+    want = math.atan2(y, x) if x * x + y * y > 0 else 0.0
+    assert _num(atan2_0, y, x) == want
+
+
+@pytest.mark.parametrize("smooth", [False, True])
+@pytest.mark.parametrize("name", ["braking_locked", "lane_change"])
+def test_reverse_mode_of_a_step_is_finite_in_motion_and_at_rest(name, smooth):
+    """Both the exact model and the smooth twin (the reconstruction's), at the problem's initial
+    state and at rest (zero velocity: every wheel's direction and slip angle at the origin)."""
+    problem = edsvs_opt.load_problem(f"problems/{name}.toml")
+    structure = replace(model_structure(problem), smooth=smooth, load_tolerance_g=0.0)
+    step = step_function(structure)
+    p = problem_params(problem, structure, smoothing=0.01 if smooth else 0.0)
+    u = problem.driver.values_at(np.array([0.0]))[0]
+    for x in (problem.initial.vector(), np.zeros(7)):
+        xn, y = step(x, u, u, p, 1e-3)
+        for k in range(7):
+            seed = np.zeros(7)
+            seed[k] = 1.0
+            adj = step.reverse(1)(x, u, u, p, 1e-3, xn, y, seed, np.ones(y.shape))
+            assert all(np.isfinite(np.array(a)).all() for a in adj), (k, x)
