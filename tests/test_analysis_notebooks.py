@@ -79,7 +79,11 @@ def executed(request):
     seconds = time.perf_counter() - t0
     text = "".join(o.get("text", "") for o in nb.cells[-1].outputs if o.get("output_type") == "stream")
     line = next(x for x in text.splitlines() if x.startswith("REPORT"))
-    return name, json.loads(line[len("REPORT"):]), seconds
+    report = json.loads(line[len("REPORT"):])
+    # figures: shown as images by the inline backend, or still open under MPLBACKEND=Agg (CI)
+    images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    report["figures"] = max(report["figures"], images)
+    return name, report, seconds
 
 
 def test_notebook_runs_and_its_numbers_are_the_physics(executed):
