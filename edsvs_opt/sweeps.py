@@ -249,6 +249,17 @@ def default_executor(workers: int | None = None) -> ProcessPoolExecutor:
                                mp_context=multiprocessing.get_context(method))
 
 
+def _width(executor: Executor, workers: int | None) -> int:
+    """How many tasks ``executor`` runs at once: a pool's workers, a Dask client's threads, else 32."""
+    n = getattr(executor, "_max_workers", None) or workers
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)  # a Dask Client.get_executor()
+    if client is not None and hasattr(client, "nthreads"):
+        return max(1, sum(client.nthreads().values()))
+    return 32
+
+
 def _batches(todo: list[int], batch: int) -> Iterable[list[int]]:
     for k in range(0, len(todo), batch):
         yield todo[k:k + batch]
@@ -340,7 +351,7 @@ def sweep(problem: Problem, vary: Mapping[str, Any], samples: int | None = None,
                 finished(run_samples(carried, names, idx, plan.values[idx], compile))
         elif todo:
             pool = default_executor(workers) if own else executor
-            width = getattr(pool, "_max_workers", None) or workers or os.cpu_count() or 1
+            width = _width(pool, workers)
             batch = batch_size or max(1, min(MAX_BATCH, math.ceil(len(todo) / (4 * width))))
             try:
                 futures: list[Future] = [pool.submit(run_samples, carried, names, idx, plan.values[idx], compile)
