@@ -8,9 +8,12 @@ problem with ``theta`` packs to. Those are affine in every accepted path (a path
 :attr:`~edsvs_opt.paths.ParameterPath.linear`), so their tangents are exact differences of packings
 and the derivatives are those of the model, in forward or reverse mode.
 
-Holding ``N`` fixed is exact for a rest position (the velocity is zero there, so moving the stop
-by a step moves nothing) and for an end-time run; the peak lateral acceleration is differentiated at
-its step (the derivative of a maximum where it is attained once).
+For a run that ends at rest the outcomes are those where the velocity reaches zero (the last state
+extrapolated under its deceleration); for a lift-off or the roll limit, those where the event's
+margin (the wheel load, the angle's) crosses zero, interpolated over the last step; so the end's own
+shift with the parameters is in the derivatives, and ``termination_time_s`` is an outcome too. The
+peak lateral acceleration is differentiated at its step (the derivative of a maximum where it is
+attained once).
 
 The step is the exact model with every load loop at its full iteration count (an SX Function, the
 same code as the early-stopping step that :func:`~edsvs_opt.simulate` runs; trajectories agree to
@@ -20,7 +23,6 @@ same code as the early-stopping step that :func:`~edsvs_opt.simulate` runs; traj
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -45,6 +47,7 @@ OUTCOMES: dict[str, tuple[str, str]] = {
     "final_state.heading_deg": ("deg", "final (rest) heading"),
     "travel_distance_m": ("m", "distance travelled by the CG"),
     "max_lateral_accel_g": ("g", "peak lateral acceleration"),
+    "termination_time_s": ("s", "time of the run's end (its stop, lift-off or roll limit)"),
 }
 """Outcomes (named as in ``summary.json`` and a sweep's table) and their units."""
 
@@ -146,7 +149,10 @@ def outcome_function(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOME
     structure = replace(model_structure(problem), load_tolerance_g=0.0)  # fixed counts: an SX step
     distance = drv.index == "distance"
     rows = len(drv.merged()) // (1 + len(INPUTS)) if distance else 0
-    grid = np.arange(steps + 1) * dt
+    # an event run (lift-off, roll or pitch) takes one more step: the outputs at its last state
+    event = nominal.termination in ("wheel_lift_off", "excessive_roll_pitch")
+    n_acc = steps + int(event)
+    grid = np.arange(n_acc + 1) * dt
 
     def pack(pr: Problem) -> list[np.ndarray]:
         x0 = pr.initial.vector()
@@ -168,31 +174,32 @@ def outcome_function(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOME
         return out
 
     x0, p, u = (affine(k) for k in range(3))
-    acc = _accumulated(structure, steps, rows)
-    P = ca.repmat(p, 1, steps)
-    dts = ca.DM.ones(1, steps) * dt
+    acc = _accumulated(structure, n_acc, rows)
+    P = ca.repmat(p, 1, n_acc)
+    dts = ca.DM.ones(1, n_acc) * dt
     if distance:
-        X, Y = acc(x0, ca.repmat(u, 1, steps), P, dts)
+        X, Y = acc(x0, ca.repmat(u, 1, n_acc), P, dts)
     else:
-        X, Y = acc(x0, u[:, :steps], u[:, 1:steps + 1], P, dts)
-    xf = X[:, steps - 1]
+        X, Y = acc(x0, u[:, :n_acc], u[:, 1:n_acc + 1], P, dts)
+    y_num = np.array(ca.Function("y", [theta], [Y])(theta0))
     # the step of the peak |a_y| (of the step outputs, as the run's summary takes it)
     ay_row = STEP_OUTPUTS.index("ay_mps2")
-    ay_num = np.array(ca.Function("ay", [theta], [Y[ay_row, :]])(theta0)).ravel()
-    k_peak = int(np.argmax(np.abs(ay_num)))
-    sign = 1.0 if ay_num[k_peak] >= 0 else -1.0
-    final = STATES.view(xf)
-    pos = {"x_m": final.x_m, "y_m": final.y_m, "psi_rad": final.psi_rad, "s_m": final.s_m}
+    k_peak = int(np.argmax(np.abs(y_num[ay_row])))
+    sign = 1.0 if y_num[ay_row, k_peak] >= 0 else -1.0
+    before = X[:, steps - 2] if steps > 1 else x0  # the state before the last step, X_{N-1}
     if nominal.termination == "at_rest":
-        pos = _to_zero_speed(X[:, steps - 2] if steps > 1 else x0, Y[:, steps - 1])
-    elif nominal.termination != "end_time":
-        warnings.warn(f"the nominal run ends by {nominal.termination} at t = {nominal.termination_time_s:.3f} s; its "
-                      f"outcomes are differentiated with that step held fixed (the event's own shift is left out)",
-                      stacklevel=2)
+        end = _to_zero_speed(before, Y[:, steps - 1])
+        end["t_s"] = (steps - 1) * dt + end["t_s"]
+    elif event:
+        end = _at_event(before, X[:, steps - 1], Y[:, steps - 1], Y[:, steps], y_num[:, steps], problem)
+        end["t_s"] = (steps - 1 + end["t_s"]) * dt
+    else:
+        last = STATES.view(X[:, steps - 1])
+        end = {"x_m": last.x_m, "y_m": last.y_m, "psi_rad": last.psi_rad, "s_m": last.s_m, "t_s": ca.MX(steps * dt)}
     expr = {
-        "final_state.x_m": pos["x_m"], "final_state.y_m": pos["y_m"],
-        "final_state.heading_deg": pos["psi_rad"] * (180.0 / math.pi), "travel_distance_m": pos["s_m"],
-        "max_lateral_accel_g": sign * Y[ay_row, k_peak] / G_MPS2,
+        "final_state.x_m": end["x_m"], "final_state.y_m": end["y_m"],
+        "final_state.heading_deg": end["psi_rad"] * (180.0 / math.pi), "travel_distance_m": end["s_m"],
+        "max_lateral_accel_g": sign * Y[ay_row, k_peak] / G_MPS2, "termination_time_s": end["t_s"],
     }
     f = ca.Function("outcomes", [theta], [ca.vertcat(*[expr[o] for o in outcomes])], ["theta"], ["outcomes"])
     return OutcomeFunction(f, paths, tuple(outcomes), theta0, steps, nominal.summary())
@@ -216,7 +223,36 @@ def _to_zero_speed(x: Any, y: Any) -> dict[str, Any]:
     braking = aa > 1e-12
     tau = ca.if_else(braking, -(vx * ax + vy * ay) / ca.if_else(braking, aa, 1.0), 0.0)
     return {"x_m": X.x_m + vx * tau + 0.5 * ax * tau**2, "y_m": X.y_m + vy * tau + 0.5 * ay * tau**2,
-            "psi_rad": X.psi_rad + X.r_radps * tau, "s_m": X.s_m + 0.5 * sqrt0(vx * vx + vy * vy) * tau}
+            "psi_rad": X.psi_rad + X.r_radps * tau, "s_m": X.s_m + 0.5 * sqrt0(vx * vx + vy * vy) * tau,
+            "t_s": tau}
+
+
+def _at_event(x0: Any, x1: Any, y0: Any, y1: Any, y1_num: np.ndarray, problem: Problem) -> dict[str, Any]:
+    """The state where the event's margin crosses zero between states ``x0`` (margin > 0) and ``x1``
+    (margin <= 0), by linear interpolation over the step, and the crossing's fraction of the step.
+
+    The margin is the lifted wheel's load (lift-off) or the 15 degree limit less the roll or pitch
+    that passed it, from the step outputs ``y0``, ``y1`` at the two states (``y1_num``: ``y1``'s
+    nominal values, which pick the wheel or the angle). Interpolated, the event moves continuously
+    with the parameters: the event time's own shift is part of the derivatives.
+    """
+    from .layout import WHEELS
+    from .simulate import ROLL_PITCH_LIMIT_RAD
+
+    Y0, Y1 = STEP_OUTPUTS.view(y0), STEP_OUTPUTS.view(y1)
+    fz = [y1_num[STEP_OUTPUTS.index(f"fz_{w}_N")] for w in WHEELS]
+    if min(fz) < 0:
+        name = f"fz_{WHEELS[int(np.argmin(fz))]}_N"
+        g0, g1 = Y0[name], Y1[name]
+    else:
+        name = max(("roll_rad", "pitch_rad"), key=lambda n: abs(y1_num[STEP_OUTPUTS.index(n)]))
+        side = 1.0 if y1_num[STEP_OUTPUTS.index(name)] >= 0 else -1.0
+        g0, g1 = ROLL_PITCH_LIMIT_RAD - side * Y0[name], ROLL_PITCH_LIMIT_RAD - side * Y1[name]
+    tau = g0 / (g0 - g1)
+    A, B = STATES.view(x0), STATES.view(x1)
+    out = {k: A[k] + tau * (B[k] - A[k]) for k in ("x_m", "y_m", "psi_rad", "s_m")}
+    out["t_s"] = tau
+    return out
 
 
 def _names(v: Any, field: str) -> tuple[str, ...]:
@@ -239,7 +275,8 @@ def sensitivities(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOMES, 
         The nominal problem.
     outcomes : sequence of str
         From :data:`OUTCOMES`: ``final_state.x_m``, ``final_state.y_m`` (the final or rest position),
-        ``final_state.heading_deg``, ``travel_distance_m``, ``max_lateral_accel_g``.
+        ``final_state.heading_deg``, ``travel_distance_m``, ``max_lateral_accel_g``,
+        ``termination_time_s``.
     wrt : sequence of str
         Parameter paths (:mod:`edsvs_opt.paths`) that enter the model affinely: the friction factor,
         vehicle mass, CG position and height, tracks, tire values (by wheel, axle or ``*``),

@@ -3,8 +3,6 @@ finite differences, the ranked table, clear errors."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -62,6 +60,8 @@ def test_reverse_forward_and_central_differences_agree(lane_change):
     rev, fwd = of.jacobian("reverse"), of.jacobian("forward")
     assert np.isfinite(rev).all() and np.isfinite(fwd).all()
     scale = np.abs(rev * of.theta0).max(axis=1, keepdims=True)  # each outcome's largest scaled derivative
+    assert np.all(rev[of.outcomes.index("termination_time_s")] == 0)  # an end-time run ends at its end time
+    scale[scale == 0] = 1.0
     assert (np.abs((rev - fwd) * of.theta0) <= 1e-9 * scale).all()
     fd = np.empty_like(rev)
     for j, t0 in enumerate(of.theta0):
@@ -121,8 +121,34 @@ def test_unknown_keyword_arguments_are_rejected(locked):
         sensitivities(locked, ["travel_distance_m"], ["vehicle.mass"], method="reverse")
 
 
-def test_a_lift_off_run_warns_that_its_event_time_is_held(recwarn):
+def test_a_lift_off_moves_with_the_parameters():
+    """The lift-off's time and place are interpolated to the load's zero crossing, so the event's own
+    shift is in the derivatives: they match differences of simulate's event (2 % steps: the event
+    moves by many integration steps) to the curvature, and the outcome Function's differences."""
     problem = edsvs_opt.load_problem("problems/j_turn_liftoff.toml")
-    of = outcome_function(problem, ["final_state.x_m"], ["surface.friction_factor"])
-    assert any("held fixed" in str(w.message) for w in recwarn.list)
-    assert math.isfinite(of.jacobian()[0, 0])
+    wrt = ["surface.friction_factor", "initial.speed"]
+    of = outcome_function(problem, ["termination_time_s", "final_state.x_m"], wrt)
+    t_end = of.nominal_summary["termination_time_s"]
+    assert of.values()[0] == pytest.approx(t_end, abs=problem.simulation.timestep_s)
+    rev, fwd = of.jacobian("reverse"), of.jacobian("forward")
+    np.testing.assert_allclose(rev, fwd, rtol=1e-10)
+    assert rev[0, 0] < -0.5  # more friction, an earlier lift-off
+    for j, name in enumerate(wrt):
+        h = 0.02 * of.theta0[j]
+        a, b = (edsvs_opt.simulate(parameter_path(name).set(problem, of.theta0[j] + s * h)).summary() for s in (1, -1))
+        assert a["termination"] == b["termination"] == "wheel_lift_off"
+        sim = [(a["termination_time_s"] - b["termination_time_s"]) / (2 * h),
+               (a["final_state"]["x_m"] - b["final_state"]["x_m"]) / (2 * h)]
+        np.testing.assert_allclose(rev[:, j], sim, rtol=0.15)
+        e = np.zeros(2)
+        e[j] = 1e-5 * of.theta0[j]
+        fd = (of.values(of.theta0 + e) - of.values(of.theta0 - e)) / (2 * e[j])
+        np.testing.assert_allclose(rev[:, j], fd, rtol=1e-3)
+
+
+def test_the_stopping_time_of_a_locked_stop(locked):
+    """t = v / (mu_s f g): its derivatives by AD, with the stop extrapolated to zero speed."""
+    of = outcome_function(locked, ["termination_time_s"], ["surface.friction_factor", "initial.speed"])
+    v, mu = locked.initial.speed_mps, locked.vehicle.tires.lf.mu_slide
+    assert of.values()[0] == pytest.approx(v / (mu * G), rel=1e-9)
+    np.testing.assert_allclose(of.jacobian()[0], [-v / (mu * G), 1 / (mu * G)], rtol=1e-7)
