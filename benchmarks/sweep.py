@@ -9,7 +9,10 @@ stop at rest before 5 s). The samples are 1,000 draws (seed 1) of the friction f
   pool over the machine's cores, ``workers``), its start-up included;
 * ``loop_s``: the same 1,000 problems run one by one by ``simulate`` in this process, after a
   warm-up; ``sweep_over_loop`` = loop_s / sweep_s. Both tables must agree to the bit (travel
-  distance, final state), else the exit status is 1;
+  distance, final state), else the exit status is 1. ``sweep_cpu_s`` (this process and the pool's
+  workers) and ``loop_cpu_s`` are CPU times, which another process on the machine does not inflate:
+  ``free_cores_bound`` = workers * loop_cpu_s / sweep_cpu_s is the speed-up on free cores, less the
+  pool's start-up wait;
 * ``sensitivity_fd_max_rel_err``: the derivatives of the outcomes (rest position, heading, travel,
   peak lateral acceleration) of the locked-wheel stop (``problems/braking_locked.toml``) with
   respect to the friction factor, the initial speed and the front cornering stiffness, reverse mode,
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from dataclasses import replace
@@ -90,15 +94,20 @@ def main() -> int:
     failures: list[str] = []
 
     edsvs_opt.simulate(problem)  # warm-up: the library is loaded (and compiled if the cache is empty)
+    c0, k0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     table = sweep(problem, VARY, samples=n, seed=1, progress=False)
     sweep_s = time.perf_counter() - t0
+    k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped at its shutdown
+    sweep_cpu_s = time.process_time() - c0 + (k1.ru_utime + k1.ru_stime) - (k0.ru_utime + k0.ru_stime)
     workers = os.cpu_count() or 1
 
     plan = plan_sweep(problem, VARY, n, 1)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     loop = [edsvs_opt.simulate(plan.problem_at(problem, i)).summary() for i in range(n)]
     loop_s = time.perf_counter() - t0
+    loop_cpu_s = time.process_time() - c0
     travel = np.array([s["travel_distance_m"] for s in loop])
     heading = np.array([s["final_state"]["heading_deg"] for s in loop])
     if not (np.array_equal(travel, table["travel_distance_m"].to_numpy())
@@ -114,13 +123,17 @@ def main() -> int:
     print(f"  sweep, default executor ({workers} workers): {sweep_s:.2f} s ({n / sweep_s:.0f} runs/s)")
     print(f"  loop of simulate:                   {loop_s:.2f} s ({n / loop_s:.0f} runs/s, "
           f"{steps / loop_s:,.0f} steps/s)")
-    print(f"  sweep / loop speed-up:              {loop_s / sweep_s:.2f}")
+    print(f"  sweep / loop speed-up:              {loop_s / sweep_s:.2f} (CPU time: sweep {sweep_cpu_s:.2f} s in all "
+          f"processes, loop {loop_cpu_s:.2f} s; on {workers} free cores at most "
+          f"{workers * loop_cpu_s / sweep_cpu_s:.2f})")
     print(f"  sensitivities (locked stop, reverse mode, {sens['sensitivity_s']:.2f} s): max error against central "
           f"differences {sens['sensitivity_fd_max_rel_err']:.1e}, against the closed form "
           f"{sens['sensitivity_closed_form_rel_err']:.1e}, forward vs reverse "
           f"{sens['sensitivity_fwd_rev_max_rel_diff']:.1e}")
     kv = {"samples": str(n), "sweep_s": f"{sweep_s:.3f}", "loop_s": f"{loop_s:.3f}",
           "sweep_over_loop": f"{loop_s / sweep_s:.3f}", "workers": str(workers),
+          "sweep_cpu_s": f"{sweep_cpu_s:.3f}", "loop_cpu_s": f"{loop_cpu_s:.3f}",
+          "free_cores_bound": f"{workers * loop_cpu_s / sweep_cpu_s:.3f}",
           "steps_per_run": f"{steps / n:.0f}",
           "sensitivity_fd_max_rel_err": f"{sens['sensitivity_fd_max_rel_err']:.3e}",
           "sensitivity_closed_form_rel_err": f"{sens['sensitivity_closed_form_rel_err']:.3e}",
