@@ -9,7 +9,13 @@ import pytest
 
 import edsvs_opt
 from edsvs_opt import InputError
-from edsvs_opt.distributions import Distribution, Normal, TruncatedNormal, Uniform, parse_spec
+from edsvs_opt.distributions import (
+    Distribution,
+    Normal,
+    TruncatedNormal,
+    Uniform,
+    parse_spec,
+)
 from edsvs_opt.paths import parameter_path, valid_paths
 
 MPH = 0.44704

@@ -68,7 +68,7 @@ def test_a_grid_from_the_command_line(tmp_path, capsys):
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, vary, extra, message):
     out = tmp_path / "bad"
-    code, text, err = run(["sweep", LOCKED, "--vary", vary, *extra, "--out", out], capsys)
+    code, _, err = run(["sweep", LOCKED, "--vary", vary, *extra, "--out", out], capsys)
     assert code == 2
     assert err.startswith("edsvs-opt: error: ") and err.count("\n") == 1 and message in err
     assert not out.exists()
@@ -86,7 +86,7 @@ def test_the_installed_command_runs_a_sweep_on_its_default_pool(tmp_path):
     out = tmp_path / "sub"
     r = subprocess.run([sys.executable, "-m", "edsvs_opt", "sweep", str(LOCKED), "--vary",
                         "vehicle.mass=normal(3300 lb, 100 lb)", "--samples", "4", "--seed", "2", "--out", str(out),
-                        "--no-plot"], capture_output=True, text=True, cwd=ROOT)
+                        "--no-plot"], capture_output=True, text=True, cwd=ROOT, check=False)
     assert r.returncode == 0, r.stderr
     rows = _rows(out / "sweep.csv")
     assert len(rows) == 4 and "vehicle.mass_kg" in rows[0]
