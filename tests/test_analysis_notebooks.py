@@ -119,3 +119,16 @@ def test_notebook_runs_and_its_numbers_are_the_physics(executed):
         # the speed read off the simulated grid is the closed form's, to the grid's interpolation
         for got, want in zip(r["speed_range_mph"], r["closed_range_mph"]):
             assert got == pytest.approx(want, rel=0.01)
+
+
+def test_the_parameter_sweep_notebook_runs_through_a_kernel_too():
+    """``notebooks/parameter_sweep.ipynb``'s physics is checked by ``test_notebooks.py`` (exec in this
+    process); here it runs top to bottom through a real kernel, as a user runs it."""
+    nb = nbformat.read(ROOT / "notebooks" / "parameter_sweep.ipynb", as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+                                     resources={"metadata": {"path": str(ROOT / "notebooks")}})
+    t0 = time.perf_counter()
+    client.execute()
+    assert time.perf_counter() - t0 < 120
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.get("output_type") == "error"]
+    assert not errors
