@@ -21,6 +21,7 @@ import math
 import multiprocessing
 import os
 import sys
+import threading
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
@@ -242,11 +243,20 @@ def _progress(total: int, initial: int, show: bool | None) -> Any:
 def default_executor(workers: int | None = None) -> ProcessPoolExecutor:
     """A process pool over this machine's cores (``workers`` processes; default ``os.cpu_count()``).
 
-    Workers are forked where the platform allows it (they inherit the loaded model), else spawned.
+    Workers are forked from this process where that is safe (they inherit the loaded model at no
+    cost); a process with other threads running (a notebook kernel, a Dask client) forks them from a
+    fork server instead, which has imported the package once, and where fork is unavailable or
+    unreliable (Windows, macOS) they are spawned.
     """
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() and sys.platform != "darwin" else "spawn"
-    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context(method))
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" not in methods or sys.platform == "darwin":
+        ctx = multiprocessing.get_context("spawn")
+    elif threading.active_count() > 1 and "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["edsvs_opt.sweeps", "edsvs_opt.simulate"])
+    else:
+        ctx = multiprocessing.get_context("fork")
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=ctx)
 
 
 def _width(executor: Executor, workers: int | None) -> int:

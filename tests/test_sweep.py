@@ -66,6 +66,27 @@ def test_the_same_seed_gives_the_same_table_on_every_executor(reference, locked)
     assert not np.allclose(other["surface.friction_factor"], reference["surface.friction_factor"])
 
 
+def test_a_process_with_threads_gets_its_workers_from_a_fork_server(reference, locked):
+    """A notebook kernel or a Dask client runs threads, which a fork would copy mid-flight."""
+    import threading
+
+    from edsvs_opt.sweeps import default_executor
+
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait)
+    thread.start()
+    try:
+        pool = default_executor(2)
+        method = pool._mp_context.get_start_method()
+        pool.shutdown()
+        table = sweep(locked, FRICTION, samples=6, seed=3, workers=2, batch_size=2)
+    finally:
+        stop.set()
+        thread.join()
+    assert method == "forkserver"
+    assert table.equals(reference)
+
+
 @pytest.mark.parametrize("processes", [False, True])
 def test_a_dask_cluster_runs_the_sweep_unchanged(reference, locked, processes):
     distributed = pytest.importorskip("dask.distributed")
