@@ -339,6 +339,8 @@ def sweep(problem: Problem, vary: Mapping[str, Any], samples: int | None = None,
                          f"Client.get_executor())", field="executor")
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1):
         raise InputError(f"batch_size = {batch_size!r}: expected a whole number >= 1", field="batch_size")
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise InputError(f"out = {str(out)!r}: expected a directory (it is a file)", field="out")
     carried = replace(problem, path=None)  # a worker never reads the client's disk
     names = [p.path for p in plan.paths]
     n = len(plan.values)

@@ -201,6 +201,12 @@ def test_bad_sweeps_are_refused_before_anything_runs(locked, kwargs, message, tm
     assert not (tmp_path / "x").exists()
 
 
+def test_out_must_be_a_directory(locked, tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(InputError, match="expected a directory"):
+        sweep(locked, FRICTION, samples=2, out=tmp_path / "f")
+
+
 def test_unknown_keyword_arguments_are_rejected(locked):
     with pytest.raises(TypeError, match="unexpected keyword argument 'sample'"):
         sweep(locked, FRICTION, sample=3)
