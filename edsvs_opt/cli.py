@@ -4,10 +4,8 @@
 ``trajectory.csv``, ``tire_marks.csv``, ``summary.json`` and ``trajectory.png`` into DIR.
 ``edsvs-opt reconstruct PROBLEM.toml --out DIR`` solves a reconstruction and writes ``inputs.csv``,
 ``trajectory.csv`` (the exact replay), ``summary.json`` and ``reconstruction.png``; a failed solve
-writes its diagnostics and exits with status 3. ``edsvs-opt sweep PROBLEM.toml --vary PATH=SPEC
---out DIR`` runs forward simulations over parameter grids or distributions
-(:mod:`edsvs_opt.sweep_cli`). Bad input prints one line naming the key and value, exits with status
-2 and writes nothing.
+writes its diagnostics and exits with status 3. Bad input prints one line naming the key and value,
+exits with status 2 and writes nothing.
 """
 
 from __future__ import annotations
