@@ -31,9 +31,10 @@ def _scaled(values: np.ndarray, kind: str, system: str) -> tuple[np.ndarray, str
 def _parameter_axis(table: Any, column: str, system: str) -> tuple[np.ndarray, str]:
     """A varied column in display units when its kind has one (speed, length, mass), else as is."""
     values = table[column].to_numpy(float)
-    for suffix, kind in (("_mps", "speed"), ("_kg", "mass"), ("_m", "length"), ("_rad", "angle")):
+    for suffix, kind in (("_N_per_rad", "N/rad"), ("_kgm2", "kg m^2"), ("_radps", "angular_rate"), ("_mps", "speed"),
+                         ("_kg", "mass"), ("_m", "length"), ("_rad", "angle")):
         if column.endswith(suffix):
-            v, unit = _scaled(values, kind, system)
+            v, unit = (values, kind) if "/" in kind or " " in kind else _scaled(values, kind, system)
             return v, f"{column[:-len(suffix)]} ({unit})"
     return values, column
 

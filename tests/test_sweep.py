@@ -238,3 +238,18 @@ def test_sweep_png_for_a_grid_and_for_draws(tmp_path, reference, locked):
     fig = plot_sweep(grid, units="si")
     assert fig.axes[0].get_xlabel() == "initial.speed (km/h)"
     fig.savefig(Path(tmp_path) / "g.png")
+
+
+def test_a_grid_axis_in_display_units():
+    import pandas as pd
+
+    from edsvs_opt.plot_sweep import _parameter_axis
+
+    t = pd.DataFrame({"vehicle.tires.lf.cornering_stiffness_N_per_rad": [1.0], "initial.yaw_rate_radps": [0.1],
+                      "initial.speed_mps": [0.44704], "vehicle.mass_kg": [0.45359237]})
+    assert _parameter_axis(t, "vehicle.tires.lf.cornering_stiffness_N_per_rad", "us")[1] == \
+        "vehicle.tires.lf.cornering_stiffness (N/rad)"
+    v, label = _parameter_axis(t, "initial.yaw_rate_radps", "us")
+    assert label == "initial.yaw_rate (deg/s)" and v[0] == pytest.approx(np.degrees(0.1))
+    assert _parameter_axis(t, "initial.speed_mps", "us")[0][0] == pytest.approx(1.0)
+    assert _parameter_axis(t, "vehicle.mass_kg", "us") == (pytest.approx([1.0]), "vehicle.mass (lb)")
