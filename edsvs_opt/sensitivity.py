@@ -293,9 +293,9 @@ def sensitivities(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOMES, 
         parameter_value``: the outcome's change per unit relative change of the parameter),
         ``elasticity`` (``scaled / outcome_value``: % per %; NaN where the outcome is 0) and ``rank``.
     """
-    from .sweeps import _pandas
+    from .sweeps import require_pandas
 
-    pd = _pandas()
+    pd = require_pandas()
     of = outcome_function(problem, outcomes, wrt)
     jac = of.jacobian(mode)
     values = of.values()

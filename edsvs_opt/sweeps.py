@@ -328,7 +328,7 @@ def sweep(problem: Problem, vary: Mapping[str, Any], samples: int | None = None,
         For an unknown path, an empty range, a bad count or seed, or a sample the problem's
         validation refuses, naming the sample and its values.
     """
-    pd = _pandas()
+    pd = require_pandas()
     plan = plan_sweep(problem, vary, samples, seed)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InputError(f"workers = {workers!r}: expected a whole number >= 1", field="workers")
@@ -400,9 +400,10 @@ def write_table(table: Any, path: Path) -> Path:
     return path
 
 
-def _pandas() -> Any:
+def require_pandas() -> Any:
+    """pandas, or an ImportError that names the extra to install."""
     try:
         import pandas as pd
     except ImportError as exc:  # optional dependency
-        raise ImportError("sweep needs pandas: pip install 'edsvs_opt[analysis]'") from exc
+        raise ImportError("sweeps and sensitivities need pandas: pip install 'edsvs_opt[analysis]'") from exc
     return pd
