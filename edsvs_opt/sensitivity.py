@@ -191,7 +191,7 @@ def outcome_function(problem: Problem, outcomes: Sequence[str] = DEFAULT_OUTCOME
         end = _to_zero_speed(before, Y[:, steps - 1])
         end["t_s"] = (steps - 1) * dt + end["t_s"]
     elif event:
-        end = _at_event(before, X[:, steps - 1], Y[:, steps - 1], Y[:, steps], y_num[:, steps], problem)
+        end = _at_event(before, X[:, steps - 1], Y[:, steps - 1], Y[:, steps], y_num[:, steps])
         end["t_s"] = (steps - 1 + end["t_s"]) * dt
     else:
         last = STATES.view(X[:, steps - 1])
@@ -227,7 +227,7 @@ def _to_zero_speed(x: Any, y: Any) -> dict[str, Any]:
             "t_s": tau}
 
 
-def _at_event(x0: Any, x1: Any, y0: Any, y1: Any, y1_num: np.ndarray, problem: Problem) -> dict[str, Any]:
+def _at_event(x0: Any, x1: Any, y0: Any, y1: Any, y1_num: np.ndarray) -> dict[str, Any]:
     """The state where the event's margin crosses zero between states ``x0`` (margin > 0) and ``x1``
     (margin <= 0), by linear interpolation over the step, and the crossing's fraction of the step.
 
