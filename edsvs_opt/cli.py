@@ -152,6 +152,9 @@ def parser() -> argparse.ArgumentParser:
                      help="also write the reconstructed motion as a problem file that 'simulate' replays")
     rec.add_argument("--quiet", action="store_true", help="no line per smoothing stage (the result is printed)")
     rec.set_defaults(run=_reconstruct)
+    from .sweep_cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return ap
 
 
