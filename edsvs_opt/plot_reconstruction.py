@@ -38,6 +38,8 @@ REST_GID = "rest_outline"
 """``gid`` of the rest-position outline (or marker when the rest heading is unknown)."""
 BAND_GID = "control_band"
 """``gid`` of every shaded 95 % band of an input profile."""
+NOT_PINNED_GID = "not_pinned_note"
+"""``gid`` of the path panel's note of what the evidence does not pin."""
 
 Z95 = 1.959963984540054
 FIT_COLOR, REPLAY_COLOR, OBS_COLOR, REST_COLOR, EDR_COLOR = "C3", "#2b5d8a", "0.1", "#d95f02", "#1f78b4"
@@ -119,6 +121,23 @@ def _path_panel(ax: Axes, rec: Any, fit: dict) -> None:
             ax.plot(rs.x_m, rs.y_m, marker="X", ms=9, color=REST_COLOR, mec="white", ls="none", zorder=6, gid=REST_GID,
                     label="rest position (evidence, heading unknown)")
     finish_path_axes(ax)
+
+
+NOT_PINNED_SHOWN = 4
+"""Sentences of what the evidence does not pin shown on the path panel (all are in ``summary.json``)."""
+
+
+def _not_pinned_note(ax: Axes, summary: dict) -> None:
+    """What the evidence does not pin (``summary['not_pinned']``), in the path panel's lower left."""
+    lines = summary.get("not_pinned") or []
+    if not lines:
+        return
+    shown = [m if len(m) <= 110 else m[:107] + "..." for m in lines[:NOT_PINNED_SHOWN]]
+    if len(lines) > NOT_PINNED_SHOWN:
+        shown.append(f"... and {len(lines) - NOT_PINNED_SHOWN} more (summary.json)")
+    ax.text(0.01, 0.01, "Not pinned by the evidence:\n" + "\n".join(f"- {m}" for m in shown), transform=ax.transAxes,
+            ha="left", va="bottom", fontsize=7, zorder=8, gid=NOT_PINNED_GID, parse_math=False,
+            bbox={"boxstyle": "round,pad=0.3", "facecolor": "white", "edgecolor": "0.7", "alpha": 0.85})
 
 
 def _profile_label(prof: Any, system: str) -> tuple[str, float]:
@@ -260,7 +279,9 @@ def plot_reconstruction(rec: Any, *, units: str | None = None) -> Figure:
     matplotlib.figure.Figure
         Axes in order: the path panel, one per profile (``rec.profiles`` order), speed, residuals,
         and the residuals' EDR twin when there is EDR evidence. Lines and patches carry the gids
-        :data:`FIT_GID`, :data:`REPLAY_GID`, :data:`TRACK_GID`, :data:`REST_GID`, :data:`BAND_GID`.
+        :data:`FIT_GID`, :data:`REPLAY_GID`, :data:`TRACK_GID`, :data:`REST_GID`, :data:`BAND_GID`; the note of
+        what the evidence does not pin
+        is the text :data:`NOT_PINNED_GID` of the path panel.
     """
     system = rec.problem.units if units is None else units
     if system not in DISPLAY:
@@ -269,7 +290,9 @@ def plot_reconstruction(rec: Any, *, units: str | None = None) -> Figure:
     rows = len(profs) + 2
     fig = Figure(figsize=(14.0, max(7.5, 1.9 * rows + 1.6)), layout="constrained")
     gs = fig.add_gridspec(rows, 2, width_ratios=[1.9, 1.0])
-    _path_panel(fig.add_subplot(gs[:, 0]), rec, fit)
+    path_ax = fig.add_subplot(gs[:, 0])
+    _path_panel(path_ax, rec, fit)
+    _not_pinned_note(path_ax, summary)
     right: list[Axes] = []
     for k in range(rows):
         right.append(fig.add_subplot(gs[k, 1], sharex=right[0] if right else None))

@@ -16,7 +16,7 @@ from edsvs_opt.evidence import Channel, EdrSpeed, Evidence, ReconstructionSettin
 from edsvs_opt.layout import WHEELS
 from edsvs_opt.plot import (OUTLINE_GID, PATH_GID, outline_indices, plot_reconstruction, plot_simulation,
                             plot_tire_forces, vehicle_outline)
-from edsvs_opt.plot_reconstruction import BAND_GID, FIT_GID, REPLAY_GID, REST_GID, TRACK_GID
+from edsvs_opt.plot_reconstruction import BAND_GID, FIT_GID, NOT_PINNED_GID, NOT_PINNED_SHOWN, REPLAY_GID, REST_GID, TRACK_GID
 from edsvs_opt.reconstruction.result import Reconstruction, channel_report
 from edsvs_opt.reconstruction.transcription import evidence_channels
 from edsvs_opt.reconstruction.uncertainty import CovarianceInfo
@@ -239,6 +239,24 @@ def test_reconstruction_figure(lane_change, tmp_path):
     out = tmp_path / "reconstruction.png"
     fig.savefig(out, dpi=70)
     assert out.stat().st_size > 5000
+
+
+def test_reconstruction_figure_says_what_the_evidence_does_not_pin(lane_change):
+    rec = fake_reconstruction(lane_change)
+    shown = [t for t in rec_texts(plot_reconstruction(rec)) if t.get_gid() == NOT_PINNED_GID]
+    assert len(shown) == (1 if rec.not_pinned() else 0)
+    lines = [f"the heading from {k}.00 s is not pinned by the evidence: 95 % at 4.00 s from 10 to 150 deg"
+             for k in range(NOT_PINNED_SHOWN + 2)]
+    rec.not_pinned = lambda: lines  # what the covariance would say
+    (note,) = [t for t in rec_texts(plot_reconstruction(rec)) if t.get_gid() == NOT_PINNED_GID]
+    text = note.get_text()
+    assert text.startswith("Not pinned by the evidence:\n- " + lines[0])
+    assert lines[NOT_PINNED_SHOWN - 1] in text and lines[NOT_PINNED_SHOWN] not in text
+    assert text.endswith("... and 2 more (summary.json)")
+
+
+def rec_texts(fig):
+    return fig.axes[0].texts
 
 
 def test_reconstruction_figure_without_covariance_replay_or_track(lane_change, tmp_path):

@@ -203,6 +203,60 @@ class Reconstruction:
                 unit, f = PIN_UNITS[{"rad": "angle", "1": "fraction", "N": "force"}[prof.unit]]
                 out.append(f"the {prof.name.replace('_', ' ')} from {t[k0]:.2f} s to {t[k1]:.2f} s is not pinned by "
                            f"the evidence: its 95 % band is up to +-{half.max() * f:.3g} {unit}".rstrip())
+        out += self._heading_not_pinned() + self._split_not_pinned()
+        return out
+
+    def _heading_not_pinned(self) -> list[str]:
+        """The heading's span where its 95 % band is wider than ``PIN_LIMITS['heading']``."""
+        sd = self.covariance.heading_sd
+        if sd is None or not len(sd):
+            return []
+        wide = Z95 * sd > PIN_LIMITS["heading"]
+        if not wide.any():
+            return []
+        t, psi = self.node_times_s, self.X[IX["psi_rad"]]
+        k0, k1 = int(np.flatnonzero(wide)[0]), int(np.flatnonzero(wide)[-1])
+        span = f"from {t[k0]:.2f} s" if k1 == len(t) - 1 else f"from {t[k0]:.2f} s to {t[k1]:.2f} s"
+        lo, hi = psi[k1] - Z95 * sd[k1], psi[k1] + Z95 * sd[k1]
+        return [f"the heading {span} is not pinned by the evidence: 95 % at {t[k1]:.2f} s from "
+                f"{math.degrees(lo):.0f} to {math.degrees(hi):.0f} deg"]
+
+    def _split_not_pinned(self) -> list[str]:
+        """Pairs of brake (or throttle) profiles whose split is not identified although their total is:
+        each band wider than its limit while the band of the total is within it. The total of lock-up
+        fractions weights each profile by its wheels' static load (the force it asks for); of forces, N,
+        it is the plain sum."""
+        cov = self.covariance.control_cov
+        if cov is None:
+            return []
+        veh = self.problem.vehicle
+        L = veh.wheelbase_m
+        share = {w: (veh.cg_to_rear_axle_m if w[1] == "f" else veh.cg_to_front_axle_m) / (2 * L)
+                 for w in ("lf", "rf", "lr", "rr")}
+        out, t = [], self.node_times_s
+        profs = list(self.profiles)
+        for i, a in enumerate(profs):
+            for j in range(i + 1, len(profs)):
+                b = profs[j]
+                kind = a.name.partition("_")[0]
+                if a.unit != b.unit or a.unit == "rad" or b.name.partition("_")[0] != kind:
+                    continue
+                wa, wb = ((sum(share[f.partition("_")[2]] for f in p.inputs) for p in (a, b)) if a.unit == "1"
+                          else (1.0, 1.0))
+                wa, wb = wa / (wa + wb), wb / (wa + wb)  # a weighted mean: in the profiles' own unit
+                sa, sb = np.sqrt(cov[:, i, i]), np.sqrt(cov[:, j, j])
+                s_tot = np.sqrt(np.clip(wa**2 * cov[:, i, i] + wb**2 * cov[:, j, j] + 2 * wa * wb * cov[:, i, j],
+                                        0.0, np.inf))
+                limit = PIN_LIMITS[a.unit]
+                split = (Z95 * np.minimum(sa, sb) > limit) & (Z95 * s_tot <= limit)
+                if split.any():
+                    k0, k1 = int(np.flatnonzero(split)[0]), int(np.flatnonzero(split)[-1])
+                    unit, f = PIN_UNITS[{"1": "fraction", "N": "force"}[a.unit]]
+                    pair = f"{a.name.partition('_')[2]}/{b.name.partition('_')[2]}"
+                    total = "load-weighted mean" if a.unit == "1" else "mean"
+                    out.append(f"the {kind} split {pair} from {t[k0]:.2f} s to {t[k1]:.2f} s is not identified by "
+                               f"the evidence; their {total} is (95 % band up to +-{Z95 * s_tot[split].max() * f:.3g}"
+                               f"{' ' + unit if unit else ''})")
         return out
 
     def control_band(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
@@ -335,11 +389,12 @@ REPLAY_WARNING_M = 0.5
 
 PIN_LIMITS = {"initial_speed": 0.05, "initial_x": 1.0, "initial_y": 1.0, "initial_heading": math.radians(10.0),
               "initial_yaw_rate": math.radians(20.0), "initial_sideslip": math.radians(5.0), "friction_factor": 0.1,
-              "edr_time_offset": 0.25, "rad": math.radians(2.0), "1": 0.25, "N": 2000.0}
+              "edr_time_offset": 0.25, "rad": math.radians(2.0), "1": 0.25, "N": 2000.0,
+              "heading": math.radians(10.0)}
 """Half-widths of a 95 % interval above which a quantity is reported as not pinned by the evidence:
 the initial speed as a share of itself (5 %), positions 1 m, heading 10 deg, yaw rate 20 deg/s,
 sideslip 5 deg, friction factor 0.1, EDR offset 0.25 s; input bands: steer 2 deg, lock-up 0.25,
-force 2000 N."""
+force 2000 N; the heading along the way 10 deg."""
 PIN_UNITS = {"speed": ("m/s", 1.0), "length": ("m", 1.0), "angle": ("deg", 180 / math.pi),
              "angular_rate": ("deg/s", 180 / math.pi), "time": ("s", 1.0), "factor": ("", 1.0),
              "fraction": ("", 1.0), "force": ("N", 1.0)}

@@ -30,6 +30,8 @@ class CovarianceInfo:
     tau_sd: np.ndarray
     initial_state_sd: np.ndarray  # NX, at t = 0
     initial_sideslip_sd_rad: float = float("nan")
+    heading_sd: np.ndarray | None = None  # rad, at every node
+    control_cov: np.ndarray | None = None  # nodes x profiles x profiles, SI
 
 
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
@@ -58,7 +60,8 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     # selected unit vectors: initial u, v and every control node, theta, tau
     from .transcription import IX, NX
 
-    sel = list(range(NX)) + list(range(tx.n_x, n))  # the initial state, controls, theta, tau
+    # the initial state, controls, theta, tau; then the heading at every node
+    sel = list(range(NX)) + list(range(tx.n_x, n)) + [k * NX + IX["psi_rad"] for k in range(tx.N + 1)]
     rhs = np.zeros((n + n_eq, len(sel)))
     rhs[sel, np.arange(len(sel))] = 1.0
     try:
@@ -85,6 +88,12 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     speed_sd = float(np.sqrt(max(g @ cuv @ g, 0.0)))
     gb = np.array([-v0 / spd**2 * scale[iu], u0 / spd**2 * scale[iv]])  # d atan2(v, u)
     slip_sd = float(np.sqrt(max(gb @ cuv @ gb, 0.0)))
-    ctrl = sd[NX:NX + tx.n_c].reshape(tx.nc_nodes, len(tx.profiles)).T if tx.n_c else np.zeros((0, 0))
-    rest = sd[NX + tx.n_c:]
-    return CovarianceInfo(speed_sd, ctrl, rest[:len(tx.theta)], rest[len(tx.theta):], sd[:NX], slip_sd)
+    nw = n - tx.n_x  # controls, theta, tau
+    nc = len(tx.profiles)
+    ctrl = sd[NX:NX + tx.n_c].reshape(tx.nc_nodes, nc).T if tx.n_c else np.zeros((0, 0))
+    rest = sd[NX + tx.n_c:NX + nw]
+    # the profiles' covariance node by node (controls are stored node-major: nc per node)
+    cc = cov_sel[NX:NX + tx.n_c, NX:NX + tx.n_c] * np.outer(scale[sel][NX:NX + tx.n_c], scale[sel][NX:NX + tx.n_c])
+    ccov = np.stack([cc[k * nc:(k + 1) * nc, k * nc:(k + 1) * nc] for k in range(tx.nc_nodes)]) if nc else None
+    return CovarianceInfo(speed_sd, ctrl, rest[:len(tx.theta)], rest[len(tx.theta):], sd[:NX], slip_sd,
+                          heading_sd=sd[NX + nw:], control_cov=ccov)

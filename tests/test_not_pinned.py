@@ -1,0 +1,85 @@
+"""What the evidence does not pin, in words: the heading along the way and the split of two brake profiles.
+
+The sentences are checked on covariances made by hand, whose answer is known: two lock-up profiles of
+sd 0.2 each (95 % bands of +-0.39, above the 0.25 limit) that are nearly perfectly anti-correlated have
+a load-weighted mean of sd ~0.009; uncorrelated, the mean's sd is 0.14 and nothing is said about a split.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from edsvs_opt.reconstruction.result import PIN_LIMITS, Reconstruction
+from edsvs_opt.reconstruction.transcription import IX, NX
+from edsvs_opt.reconstruction.unknowns import Profile
+from edsvs_opt.reconstruction.uncertainty import Z95
+from edsvs_opt.loader import LIBRARY, load_vehicle
+
+FRONT = Profile("brake_front", ("brake_lf", "brake_rf"), "1", 0.0, 1.0, 5.0)
+REAR = Profile("brake_rear", ("brake_lr", "brake_rr"), "1", 0.0, 1.0, 5.0)
+STEER = Profile("steer", ("steer_rad",), "rad", -0.6, 0.6, 0.5)
+
+
+def _fake(cov_nodes: np.ndarray | None = None, heading_sd: np.ndarray | None = None, n: int = 11) -> SimpleNamespace:
+    t = np.linspace(0.0, 1.0, n)
+    X = np.zeros((NX, n))
+    X[IX["psi_rad"]] = np.linspace(0.0, math.radians(60.0), n)
+    cov = SimpleNamespace(control_cov=cov_nodes, heading_sd=heading_sd)
+    return SimpleNamespace(covariance=cov, node_times_s=t, X=X, profiles=(STEER, FRONT, REAR),
+                           problem=SimpleNamespace(vehicle=load_vehicle(LIBRARY / "bmw_320i.toml")))
+
+
+def _cov(n: int, rho: float, sd: float = 0.2) -> np.ndarray:
+    c = np.zeros((n, 3, 3))
+    c[:, 0, 0] = math.radians(0.5) ** 2
+    c[:, 1, 1] = c[:, 2, 2] = sd**2
+    c[:, 1, 2] = c[:, 2, 1] = rho * sd**2
+    return c
+
+
+def test_anti_correlated_brakes_are_a_split_not_identified_with_the_band_of_their_total():
+    veh = load_vehicle(LIBRARY / "bmw_320i.toml")
+    n = 11
+    c = _cov(n, -0.999)
+    c[:4] = _cov(4, 0.0, sd=0.01)  # pinned before 0.4 s
+    out = Reconstruction._split_not_pinned(_fake(c, n=n))
+    assert len(out) == 1
+    # the total of lock-up fractions weights each axle by its static load
+    wf = veh.cg_to_rear_axle_m / veh.wheelbase_m
+    wr = 1 - wf
+    s_tot = math.sqrt(wf**2 * 0.04 + wr**2 * 0.04 - 2 * 0.999 * wf * wr * 0.04)
+    assert f"+-{Z95 * s_tot:.3g})" in out[0]
+    assert out[0].startswith("the brake split front/rear from 0.40 s to 1.00 s is not identified by the evidence; "
+                             "their load-weighted mean is")
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.9])
+def test_brakes_that_are_not_anti_correlated_are_no_split_sentence(rho):
+    assert Reconstruction._split_not_pinned(_fake(_cov(11, rho))) == []
+
+
+def test_steer_is_never_paired_and_no_covariance_says_nothing():
+    c = _cov(11, -0.999)
+    c[:, 0, 0] = 1.0  # a wide steer anti-correlated with nothing: still no pair with a brake
+    assert len(Reconstruction._split_not_pinned(_fake(c))) == 1
+    assert Reconstruction._split_not_pinned(_fake(None)) == []
+
+
+def test_heading_not_pinned_after_a_time_with_its_band_at_the_end():
+    n = 11
+    sd = np.full(n, math.radians(1.0))
+    sd[6:] = math.radians(30.0)
+    out = Reconstruction._heading_not_pinned(_fake(heading_sd=sd, n=n))
+    lo, hi = 60.0 - Z95 * 30.0, 60.0 + Z95 * 30.0
+    assert out == [f"the heading from 0.60 s is not pinned by the evidence: 95 % at 1.00 s from {lo:.0f} to "
+                   f"{hi:.0f} deg"]
+
+
+def test_heading_pinned_within_the_limit_says_nothing():
+    sd = np.full(11, PIN_LIMITS["heading"] / Z95 * 0.99)
+    assert Reconstruction._heading_not_pinned(_fake(heading_sd=sd)) == []
+    assert Reconstruction._heading_not_pinned(_fake(heading_sd=None)) == []
