@@ -149,15 +149,22 @@ def fixed_inputs(problem: Problem, times: np.ndarray, driven: set[str]) -> np.nd
 def replay_driver(problem: Problem, profiles: tuple[Profile, ...], node_times: np.ndarray, C: np.ndarray,
                   linear: bool, dt: float) -> DriverInputs:
     """Driver tables that reproduce the reconstructed profiles exactly at every integration step."""
-    d = problem.driver
-    brake, throttle = dict(d.brake), dict(d.throttle)
-    steer = d.steer
+    tables = {}
     for j, prof in enumerate(profiles):
         if linear:
-            table = Table(tuple(node_times), tuple(C[j]))
+            tables[prof.name] = Table(tuple(node_times), tuple(C[j]))
         else:  # held, ramping to the next node's value over the last integration step
             at = np.append(np.ravel(np.column_stack([node_times[:-1], node_times[1:] - dt])), node_times[-1])
-            table = Table(tuple(at), tuple(np.append(np.repeat(C[j, :-1], 2), C[j, -1])))
+            tables[prof.name] = Table(tuple(at), tuple(np.append(np.repeat(C[j, :-1], 2), C[j, -1])))
+    return driver_with(problem.driver, profiles, tables)
+
+
+def driver_with(d: DriverInputs, profiles: tuple[Profile, ...], tables: dict[str, Table]) -> DriverInputs:
+    """``d`` with every input a profile drives replaced by that profile's table (``tables[name]``,
+    zero where a profile has none)."""
+    brake, throttle, steer = dict(d.brake), dict(d.throttle), d.steer
+    for prof in profiles:
+        table = tables.get(prof.name, Table.constant(0.0))
         for f in prof.inputs:
             kind, _, w = f.partition("_")
             if kind == "steer":
@@ -243,23 +250,10 @@ def _run(problem: Problem, profiles: tuple[Profile, ...], tables: dict[str, Tabl
     run leaves the model (lift-off, excessive roll)."""
     from ..simulate import simulate
 
-    d = problem.driver
-    brake, throttle, steer = dict(d.brake), dict(d.throttle), d.steer
-    for prof in profiles:
-        table = tables.get(prof.name, Table.constant(0.0))
-        for f in prof.inputs:
-            kind, _, w = f.partition("_")
-            if kind == "steer":
-                steer = table
-            elif kind == "brake":
-                brake[w] = table
-            else:
-                throttle[w] = table
     rec = problem.reconstruction
     sim = replace(problem.simulation, timestep_s=rec.timestep_s, output_interval_s=rec.timestep_s,
                   end_time_s=rec.horizon_s)
-    drv = DriverInputs(index="time", steer=steer, brake=brake, throttle=throttle, brake_modes=d.brake_modes,
-                       throttle_modes=d.throttle_modes)
+    drv = driver_with(problem.driver, profiles, tables)
     res = simulate(replace(problem, initial=init, driver=drv, simulation=sim, evidence=None, reconstruction=None))
     return res if res.termination in ("end_time", "at_rest") else None
 
