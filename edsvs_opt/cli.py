@@ -115,6 +115,8 @@ def _reconstruct(args: argparse.Namespace) -> int:
         raise InputError(f"{args.problem}: no [reconstruction] section; expected a reconstruction problem "
                          f"(use 'edsvs-opt simulate' for a forward run)", field="reconstruction")
     def stage_line(st: dict) -> None:
+        if not args.quiet and st.get("start", 0) and st["smoothing"] == problem.reconstruction.smoothing[0]:
+            print("  the first start did not converge: solving again from the second", flush=True)
         if not args.quiet:
             print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations  objective {st['objective']:.6g}  "
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)

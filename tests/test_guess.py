@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 import edsvs_opt
-from edsvs_opt.reconstruction.guess import control_guess, evidence_misfit, hypothesis_guess, initial_guess
+from edsvs_opt.reconstruction.guess import (_refine, control_guess, evidence_misfit, hypothesis_guess, hypothesis_starts,
+                                            initial_guess)
 from edsvs_opt.reconstruction.twins import make_case
 from edsvs_opt.reconstruction.unknowns import profiles
 
@@ -55,3 +56,38 @@ def test_below_the_friction_limit_no_hypothesis_is_tried():
     pr, profs, nodes, g, C = _start(make_case("braking_turn", 12))
     g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
     assert g2 is g and C2 is C
+
+
+def test_a_spin_has_two_starts_the_refined_hypothesis_first_and_it_fits_within_the_gate():
+    case = make_case("spin_to_rest", 5)  # the grid's best hypothesis misfits 2,288 for 63 observations
+    pr, profs, nodes, g, C = _start(case)
+    starts = hypothesis_starts(pr, profs, g, C, nodes)
+    assert len(starts) == 2 and starts[1][0] is g and starts[1][1] is C
+    # the refined hypothesis follows the spin: its heading at rest near the truth's
+    first = starts[0][0]
+    truth = edsvs_opt.simulate(case.truth)
+    d = first["psi_rad"][-1] - truth.state("psi_rad")[-1]
+    assert first is not g and abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))) < 15
+
+
+def test_refine_is_a_compass_search_that_never_worsens_and_finds_a_quadratic_minimum():
+    from edsvs_opt.reconstruction.guess import _Hypothesis
+
+    target = np.array([math.radians(5.0), 0.35, 0.12, 0.5, math.radians(2.0)])
+    weights = np.array([1 / math.radians(1.0), 1 / 0.05, 1 / 0.05, 1 / 0.5, 1 / math.radians(1.0)])
+
+    def score(h):
+        return float(np.sum(((h.vector() - target) * weights) ** 2))
+
+    start = _Hypothesis(math.radians(2.0), 0.3, (1.0,), (0.1,))
+    best, m = _refine(score, start, score(start))
+    assert m < score(start) / 20
+    np.testing.assert_allclose(best.vector(), target, atol=0.2 / weights.min() + 0.02)
+    # an axle that does not lock keeps its lag: nothing to refine there
+    off = _Hypothesis(math.radians(2.0), 0.3, (0.0,), (0.1,))
+    assert _refine(score, off, score(off))[0].lags == (0.1,)
+
+
+def test_one_start_where_no_hypothesis_is_tried():
+    pr, profs, nodes, g, C = _start(make_case("lane_change", 2))
+    assert hypothesis_starts(pr, profs, g, C, nodes) == [(g, C)]

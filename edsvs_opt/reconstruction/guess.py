@@ -323,9 +323,10 @@ def _refine(score: Callable[[_Hypothesis], float], hyp: _Hypothesis, misfit: flo
     return best, misfit
 
 
-def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
-                     controls: np.ndarray, nodes: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """A start for loss of control: the best of a few simulated hypotheses, or the track's guess.
+def hypothesis_starts(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
+                      controls: np.ndarray, nodes: np.ndarray
+                      ) -> list[tuple[dict[str, np.ndarray], np.ndarray]]:
+    """Starts for loss of control: the best of a few simulated hypotheses and the track's guess, in order.
 
     The track's guess takes the heading from the direction of travel and no sideslip, which a car
     that yaws and slides under locked wheels does not follow. Where a brake (lock-up) profile is
@@ -334,19 +335,21 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
     from :data:`HYPOTHESIS_STEER_DEG`, :data:`HYPOTHESIS_ONSETS_S`) and each axle's brake off or locked
     soon after; the best few (:data:`HYPOTHESIS_REFINED`) are refined by a compass search over the
     step, the onsets and the initial speed and heading (:func:`_refine`). The hypothesis whose motion
-    best fits the evidence (:func:`evidence_misfit`) is the start when it fits clearly better
+    best fits the evidence (:func:`evidence_misfit`) is the first start when it fits clearly better
     (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs and fits at all
-    (:data:`HYPOTHESIS_RMS_SIGMA`).
+    (:data:`HYPOTHESIS_RMS_SIGMA`), the track's guess the second; when it fits better but not clearly,
+    the order is the other way round; when it fits no better, the track's guess is the only start.
+    A reconstruction whose first start does not converge is solved again from the second.
     """
     names = [p.name for p in profiles]
     brakes = [p for p in profiles if p.name.startswith("brake") and p.unit == "1"]
     if not brakes or problem.evidence.track is None:
-        return states, controls
+        return [(states, controls)]
     veh = problem.vehicle
     mu = min(veh.tires[w].mu_peak for w in ("lf", "rf", "lr", "rr")) * problem.surface.friction_factor
     accel = np.hypot(states["a_long"], states["u_mps"] * states["r_radps"])
     if np.percentile(accel, 90) < FRICTION_LIMIT_SHARE * mu * G_MPS2:
-        return states, controls
+        return [(states, controls)]
     x0 = {k: float(v[0]) for k, v in states.items()}
     init = replace(problem.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
                    speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
@@ -375,12 +378,19 @@ def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: di
     finalists = [(h, m) for m, _, h in scored[:HYPOTHESIS_REFINED] if math.isfinite(m)]
     refined = [_refine(score, h, m) for h, m in finalists]
     best, best_misfit = min(refined, key=lambda t: t[1], default=(None, math.inf))
-    if (best is None or best_misfit >= base_misfit * HYPOTHESIS_MARGIN
-            or best_misfit > HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem)):
-        return states, controls
+    if best is None or not best_misfit < base_misfit:
+        return [(states, controls)]
     res, tables = run(best), best.tables(steer, brakes)
     out = {f: np.interp(nodes, res.time_s, res.state(f)) for f in STATES.fields}
     out["a_long"] = np.gradient(out["u_mps"], nodes)
     C = np.stack([np.clip(tables.get(n, Table.constant(0.0))(nodes), p.lower, p.upper)
                   for n, p in zip(names, profiles)])
-    return out, C
+    chosen = (best_misfit < base_misfit * HYPOTHESIS_MARGIN
+              and best_misfit <= HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem))
+    return [(out, C), (states, controls)] if chosen else [(states, controls), (out, C)]
+
+
+def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
+                     controls: np.ndarray, nodes: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The first of :func:`hypothesis_starts`: the start a reconstruction tries first."""
+    return hypothesis_starts(problem, profiles, states, controls, nodes)[0]

@@ -11,13 +11,13 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..layout import INPUTS, STATES
+from ..layout import STATES
 from ..model import pack_params, rest_blend_speed
 from ..problem import Problem
 from ..simulate import simulate
-from .guess import control_guess, fixed_inputs, hypothesis_guess, initial_guess, replay_driver
+from .guess import control_guess, fixed_inputs, hypothesis_starts, initial_guess, replay_driver
 from .result import Reconstruction, channel_report, failure_messages
-from .transcription import IX, NX, Transcription, evidence_channels, layout_key
+from .transcription import IX, Transcription, evidence_channels, layout_key
 from .uncertainty import covariance
 
 _CACHE: dict[tuple[str, bool], Transcription] = {}
@@ -105,8 +105,10 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
 
     Direct multiple shooting over the same integrator step that :func:`edsvs_opt.simulate` runs,
     on the smooth twin of the model, with a homotopy over the smoothing widths of
-    ``problem.reconstruction.smoothing``; solved by IPOPT on the Gauss-Newton Hessian. The solution is
-    replayed through the exact model and the mismatch reported.
+    ``problem.reconstruction.smoothing``; solved by IPOPT on the exact Hessian (or Gauss-Newton, by
+    ``reconstruction.hessian``). Where the evidence shows loss of control, a second start (a simulated
+    hypothesis or the track's guess, see :func:`~.guess.hypothesis_starts`) is solved when the first
+    does not converge. The solution is replayed through the exact model and the mismatch reported.
 
     Parameters
     ----------
@@ -118,7 +120,8 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
         Print IPOPT's iteration lines.
     on_stage : callable, keyword-only
         Called after each smoothing stage with its record (``smoothing``, ``status``, ``iterations``,
-        ``success``, ``objective``, ``max_gap``: the largest shooting gap in units of the state scales).
+        ``success``, ``objective``, ``max_gap``: the largest shooting gap in units of the state scales;
+        ``start``: 0 for the first start, 1 for the second).
 
     Returns
     -------
@@ -131,12 +134,30 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     cached = (layout_key(problem), compile) in _CACHE
     tx = transcription(problem, compile)
     build_s = 0.0 if cached else time.perf_counter() - t_build
-    rec = problem.reconstruction
     nodes = tx.node_times
     t0 = time.perf_counter()  # the solve's time includes its initial guess
-    guess = initial_guess(problem, nodes)
-    C0 = np.stack([control_guess(problem, p, guess, nodes) for p in tx.profiles]) if tx.profiles else np.zeros((0, 0))
-    guess, C0 = hypothesis_guess(problem, tx.profiles, guess, C0, nodes)
+    track = initial_guess(problem, nodes)
+    C_track = (np.stack([control_guess(problem, p, track, nodes) for p in tx.profiles]) if tx.profiles
+               else np.zeros((0, 0)))
+    attempts = []
+    for start, (guess, C0) in enumerate(hypothesis_starts(problem, tx.profiles, track, C_track, nodes)):
+        attempts.append(_homotopy(tx, problem, guess, C0, verbose, on_stage, start))
+        if attempts[-1][0][-1]["success"]:
+            break
+    # the converged attempt, else the one that fits best; its stages are the last of the record
+    chosen = attempts[-1] if attempts[-1][0][-1]["success"] else min(attempts, key=lambda a: a[0][-1]["objective"])
+    stages = [st for a in attempts if a is not chosen for st in a[0]] + chosen[0]
+    _, w, params, scale, lbw, ubw = chosen
+    solve_s = time.perf_counter() - t0
+    tx.last_scale = scale
+    return _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
+
+
+def _homotopy(tx: Transcription, problem: Problem, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
+              on_stage: Callable[[dict], None] | None, start: int
+              ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The smoothing stages from one start (``start`` numbers it in the stage records)."""
+    rec = problem.reconstruction
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
     level = 5 if verbose else 0
@@ -145,8 +166,8 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
         last = k == len(rec.smoothing) - 1
         solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations))
         scale, params, lbw, ubw, w0 = _vectors(tx, problem, eps, guess, C0)
-        start = (w0 if w is None else w) / scale
-        kw: dict[str, Any] = {"x0": start, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
+        start_w = (w0 if w is None else w) / scale
+        kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
                               "ubg": ubg}
         if lam_g is not None:
             kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
@@ -157,14 +178,12 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
         g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
         stages.append({"smoothing": eps, "status": st["return_status"], "iterations": int(st["iter_count"]),
                        "success": bool(st["success"]), "objective": float(sol["f"]),
-                       "max_gap": float(np.max(np.abs(g))) if g.size else 0.0})
+                       "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
         if on_stage is not None:
             on_stage(stages[-1])
         if not all(np.isfinite(w)):
             break
-    solve_s = time.perf_counter() - t0
-    tx.last_scale = scale
-    return _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
+    return stages, w, params, scale, lbw, ubw
 
 
 def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,
@@ -174,7 +193,7 @@ def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.nda
     X, C, th, tau = (np.asarray(ca.evalf(v)) for v in tx.split(ca.DM(w)))
     for j, prof in enumerate(tx.profiles):  # IPOPT may sit a hair outside a bound (bound_relax_factor)
         C[j] = np.clip(C[j], prof.lower, prof.upper)
-    S, gaps, Z = (np.asarray(v) for v in tx.f_traj(ws, params))
+    S, gaps, _ = (np.asarray(v) for v in tx.f_traj(ws, params))
     r_ev, r_reg, _ = (np.asarray(v).ravel() for v in tx.f_res(ws, params))
     # the homotopy's earlier stages only warm-start the last: the last stage's convergence decides
     ok = stages[-1]["success"] and np.all(np.isfinite(w))
