@@ -25,6 +25,7 @@ from .model import (
 )
 from .problem import Problem, SimulationControls
 from .results import MarkTracker, SimulationResult, merge_extremes, step_extremes
+from .surface import G_MPS2
 
 ROLL_PITCH_LIMIT_RAD = math.radians(15.0)
 """The seed's roll/pitch limit ("normally 15 degrees")."""
@@ -194,6 +195,11 @@ def _first_row(flags: np.ndarray) -> int:
     return int(np.argmax(flags)) if flags.any() else len(flags)
 
 
+STALL_SHARE = 1e-3
+"""A braked vehicle below ``g dt`` whose speed changes by less than this share of ``g dt`` in a step
+has stalled within the step (at rest)."""
+
+
 def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, t0: float) -> tuple[int, str, str]:
     """First event in a chunk: (index of the last kept state in X, termination, message) or (-1, '', '').
 
@@ -220,7 +226,11 @@ def _first_event(problem: Problem, X: np.ndarray, Y: np.ndarray, U: np.ndarray, 
     if braking.any():
         u, v, r = X[:, _UVR].T
         v_rest = problem.simulation.rest_speed_mps
-        stopped = (np.hypot(u[1:], v[1:]) < v_rest) | (u[1:] * u[:-1] + v[1:] * v[:-1] <= 0)
+        speed = np.hypot(u, v)
+        # Heun's predictor can reverse the velocity within a step and its corrector undo it: the two
+        # stages' sliding forces cancel and the state stalls at a speed below the g dt one step removes
+        stalled = (speed[:-1] < G_MPS2 * dt) & (np.abs(speed[1:] - speed[:-1]) <= STALL_SHARE * G_MPS2 * dt)
+        stopped = (speed[1:] < v_rest) | (u[1:] * u[:-1] + v[1:] * v[:-1] <= 0) | stalled
         j_rest = _first_row(braking & stopped & (np.abs(r[1:]) * (0.5 * problem.vehicle.wheelbase_m) < v_rest))
     # (row, priority, termination, message) of each event; the earliest wins, ties by priority
     candidates = []
