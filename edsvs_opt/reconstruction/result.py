@@ -123,6 +123,7 @@ class Reconstruction:
     covariance: Any
     messages: list[str] = field(default_factory=list)
     initial_speed_mps: float = 0.0
+    multipliers: np.ndarray | None = None  # IPOPT's constraint multipliers at the reported iterate
 
     @property
     def iterations(self) -> int:

@@ -53,7 +53,7 @@ def _check(problem: Problem) -> None:
 def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, np.ndarray], C0: np.ndarray
              ) -> tuple[np.ndarray, ...]:
     """Scale, parameters, bounds and the unscaled initial point."""
-    pr, rec = problem, problem.reconstruction
+    pr = problem
     N = tx.N
     sx = np.array([max(STATE_SCALE_FLOOR[f], float(np.nanmax(np.abs(guess[f])))) for f in STATES.fields])
     sc = np.array([p.scale for p in tx.profiles])
@@ -64,7 +64,15 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
     w0 = np.concatenate([X0.T.ravel(), C0.ravel(order="F") if C0.size else [],
                          [pr.surface.friction_factor] * len(tx.theta),
                          [pr.evidence.edr.time_offset_s] if tx.tau_unknown else []])
-    # bounds
+    lbw, ubw = decision_bounds(tx, problem)
+    w0 = np.clip(w0, lbw, ubw)
+    return scale, parameter_vector(tx, problem, eps, scale), lbw, ubw, w0
+
+
+def decision_bounds(tx: Transcription, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the unscaled decision vector (profiles, friction factor, EDR offset,
+    initial speed and the initial pose where the settings bound them)."""
+    pr, rec = problem, problem.reconstruction
     lbw, ubw = np.full(tx.n_w, -np.inf), np.full(tx.n_w, np.inf)
     off = tx.n_x
     for j, prof in enumerate(tx.profiles):
@@ -86,8 +94,13 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
                     ("initial_yaw_rate", "r_radps"), ("initial_sideslip", None)):
         if name in rec.unknowns and name in rec.bounds and f is not None:
             lbw[IX[f]], ubw[IX[f]] = rec.bounds[name]
-    w0 = np.clip(w0, lbw, ubw)
-    # parameters
+    return lbw, ubw
+
+
+def parameter_vector(tx: Transcription, problem: Problem, eps: float, scale: np.ndarray) -> np.ndarray:
+    """The NLP's parameter vector for ``problem``: the scales, the model parameters at smoothing
+    ``eps``, the inputs not reconstructed, the known initial state and the evidence."""
+    pr, rec = problem, problem.reconstruction
     pfix = pack_params(tx.structure, pr.vehicle, pr.surface, pr.driver.modes("brake"), pr.driver.modes("throttle"),
                        smoothing=eps, rest_blend_mps=rest_blend_speed(rec.timestep_s))
     driven = {f for p in tx.profiles for f in p.inputs}
@@ -95,8 +108,7 @@ def _vectors(tx: Transcription, problem: Problem, eps: float, guess: dict[str, n
     ini = pr.initial
     init = np.array([ini.x_m, ini.y_m, ini.heading_rad, ini.yaw_rate_radps, ini.speed_mps, ini.sideslip_rad])
     obs = np.concatenate([np.concatenate([ch.values, ch.sigma]) for ch in evidence_channels(pr)] or [np.zeros(0)])
-    params = np.concatenate([scale, pfix, ufix.ravel(order="F"), init, obs])
-    return scale, params, lbw, ubw, w0
+    return np.concatenate([scale, pfix, ufix.ravel(order="F"), init, obs])
 
 
 def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False,
@@ -147,15 +159,17 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     # the converged attempt, else the one that fits best; its stages are the last of the record
     chosen = attempts[-1] if attempts[-1][0][-1]["success"] else min(attempts, key=lambda a: a[0][-1]["objective"])
     stages = [st for a in attempts if a is not chosen for st in a[0]] + chosen[0]
-    _, w, params, scale, lbw, ubw = chosen
+    _, w, params, scale, lbw, ubw, lam_g = chosen
     solve_s = time.perf_counter() - t0
     tx.last_scale = scale
-    return _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
+    rec = _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
+    rec.multipliers = np.asarray(lam_g).ravel()
+    return rec
 
 
 def _homotopy(tx: Transcription, problem: Problem, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
               on_stage: Callable[[dict], None] | None, start: int
-              ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+              ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any]:
     """The smoothing stages from one start (``start`` numbers it in the stage records)."""
     rec = problem.reconstruction
     lbg, ubg = tx.constraint_bounds()
@@ -183,7 +197,7 @@ def _homotopy(tx: Transcription, problem: Problem, guess: dict[str, np.ndarray],
             on_stage(stages[-1])
         if not all(np.isfinite(w)):
             break
-    return stages, w, params, scale, lbw, ubw
+    return stages, w, params, scale, lbw, ubw, lam_g
 
 
 def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,

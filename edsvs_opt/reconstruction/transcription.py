@@ -151,7 +151,7 @@ class Transcription:
 
     # ------------------------------------------------------------------------------------------ build
     def _build(self) -> None:
-        pr, rec, ev = self.problem, self.problem.reconstruction, self.problem.evidence
+        pr, rec = self.problem, self.problem.reconstruction
         N, M, nc = self.N, self.M, len(self.profiles)
         n_p = len(self.structure.params())
         ws = ca.MX.sym("w", self.n_w)

@@ -34,10 +34,28 @@ class CovarianceInfo:
     control_cov: np.ndarray | None = None  # nodes x profiles x profiles, SI
 
 
-def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
-               ubw: np.ndarray) -> CovarianceInfo | None:
-    """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``); None if
-    the KKT matrix is singular."""
+@dataclass
+class KKT:
+    """The linearised estimator at a solution: ``K = [[J^T J, G^T], [G, 0]]`` over the equality
+    constraints, the active inequalities and the decision variables held at a bound (``rows`` of the
+    constraint vector, ``active`` decision indices), with a solver for it."""
+
+    J: ca.DM
+    K: ca.DM
+    rows: list[int]
+    active: np.ndarray
+    n: int
+    n_eq: int
+    lin: ca.Linsol
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.lin.solve(self.K, ca.DM(rhs)))
+
+
+def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: np.ndarray | None = None
+        ) -> KKT:
+    """:class:`KKT` at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``), on ``J^T J`` or on
+    ``hessian`` when given; raises RuntimeError when the KKT matrix is singular."""
     J, G, g = tx.f_jac(ws, params)
     J, G, g = ca.DM(J), ca.DM(G), np.asarray(g).ravel()
     n_eq = tx.n_gap + tx.n_init
@@ -54,9 +72,21 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     if len(active):
         G = ca.vertcat(G, ca.DM.eye(len(ws))[active.tolist(), :])
         n_eq += len(active)
-    H = ca.mtimes(J.T, J)
+    H = ca.mtimes(J.T, J) if hessian is None else ca.DM(hessian)
     K = ca.blockcat([[H, G.T], [G, ca.DM(n_eq, n_eq)]])
-    n = len(ws)
+    lin = ca.Linsol("kkt", "qr", K.sparsity())  # the KKT matrix is indefinite: no LDL without pivoting
+    return KKT(J, K, rows, active, len(ws), n_eq, lin)
+
+
+def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
+               ubw: np.ndarray) -> CovarianceInfo | None:
+    """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``); None if
+    the KKT matrix is singular."""
+    try:
+        sys_ = kkt(tx, ws, params, lbw, ubw)
+    except RuntimeError:
+        return None
+    J, n, n_eq = sys_.J, sys_.n, sys_.n_eq
     # selected unit vectors: initial u, v and every control node, theta, tau
     from .transcription import IX, NX
 
@@ -65,8 +95,7 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     rhs = np.zeros((n + n_eq, len(sel)))
     rhs[sel, np.arange(len(sel))] = 1.0
     try:
-        lin = ca.Linsol("kkt", "qr", K.sparsity())  # the KKT matrix is indefinite: no LDL without pivoting
-        sol = np.asarray(lin.solve(K, ca.DM(rhs)))
+        sol = sys_.solve(rhs)
     except RuntimeError:
         return None
     # sandwich: B[:, sel] is sol[:n]; the evidence rows of J map it to the residuals

@@ -1,0 +1,113 @@
+"""Intervals that include what is not known: the reconstructed speed's linearised response to fixed
+parameters (the implicit-function theorem on the KKT system, no re-solve).
+
+Checked against what is derived independently: re-solving the reconstruction with the parameter moved
+(central differences of whole solves), and the closed form of a locked skid to a surveyed rest position,
+v0 = sqrt(2 mu f g d), so d v0 / d f = v0 / (2 f). The priors' standard deviations against draws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import edsvs_opt
+from edsvs_opt.controls import DriverInputs, Table
+from edsvs_opt.distributions import Distribution
+from edsvs_opt.errors import InputError
+from edsvs_opt.evidence import Evidence, ReconstructionSettings, RestPosition
+from edsvs_opt.paths import parameter_path
+from edsvs_opt.reconstruction.parametric import _sd, parameter_ranges
+
+ROOT = Path(__file__).resolve().parents[1]
+BRAKING = ROOT / "problems" / "reconstruction" / "braking_turn_edr.toml"
+
+
+@pytest.fixture(scope="module")
+def braking():
+    pr = edsvs_opt.load_problem(BRAKING)
+    return pr, edsvs_opt.reconstruct(pr)
+
+
+@pytest.mark.parametrize("key, rel", [("surface.friction_factor", 0.02), ("vehicle.mass", 0.02)])
+def test_linearised_derivative_matches_re_solving_with_the_parameter_moved(braking, key, rel):
+    pr, rec = braking
+    ranges = parameter_ranges(rec, {key: "normal(1, 0.1)" if key.startswith("surface") else "normal(1300 kg, 50 kg)"})
+    (effect,) = ranges.effects
+    path = parameter_path(key)
+    h = rel * path.get(pr)
+    v = [edsvs_opt.reconstruct(path.shift(pr, s * h)) for s in (1.0, -1.0)]
+    assert all(r.success for r in v)
+    resolved = (v[0].initial_speed_mps - v[1].initial_speed_mps) / (2 * h)
+    assert effect.derivative == pytest.approx(resolved, rel=0.02)
+
+
+def test_the_variances_add_and_the_shares_sum_to_one(braking):
+    _, rec = braking
+    r = parameter_ranges(rec, {"surface.friction_factor": "uniform(0.75, 0.95)", "vehicle.cg_height": "normal(0.56 m, 3 cm)"})
+    total = math.sqrt(r.measurement_sd_mps**2 + sum(e.sd_speed_mps**2 for e in r.effects))
+    assert r.total_sd_mps == pytest.approx(total, rel=1e-12)
+    assert r.measurement_share + sum(e.share for e in r.effects) == pytest.approx(1.0)
+    assert r.measurement_sd_mps == pytest.approx(rec.covariance.initial_speed_sd_mps)
+    lo, hi = r.ci95_mps
+    assert lo < rec.initial_speed_ci95_mps[0] and hi > rec.initial_speed_ci95_mps[1]
+    assert [row["source"] for row in r.rows()][-1] == "measurement noise"
+    assert r.effects[0].share >= r.effects[1].share  # largest share first
+    s = r.summary()
+    assert s["initial_speed_ci95_mps"] == [lo, hi] and len(s["parameters"]) == 2
+
+
+def test_locked_skid_to_a_surveyed_rest_follows_the_closed_form():
+    veh = edsvs_opt.load_problem(BRAKING).vehicle
+    veh = veh.with_overrides(tires=type(veh.tires)(**{w: replace(veh.tires[w], antilock=0.0)
+                                                      for w in ("lf", "rf", "lr", "rr")}))
+    locked = DriverInputs(index="time", steer=Table.constant(0.0),
+                          brake={w: Table.constant(1.0) for w in ("lf", "rf", "lr", "rr")})
+    base = edsvs_opt.load_problem(BRAKING)
+    truth = replace(base, vehicle=veh, initial=replace(base.initial, speed_mps=20.0, x_m=0.0, y_m=0.0,
+                                                       heading_rad=0.0, yaw_rate_radps=0.0),
+                    driver=locked, evidence=None, reconstruction=None,
+                    simulation=replace(base.simulation, timestep_s=0.01, output_interval_s=0.01, end_time_s=5.0))
+    res = edsvs_opt.simulate(truth)
+    assert res.termination == "at_rest"
+    T = math.ceil((res.time_s[-1] + 0.1) / 0.05) * 0.05
+    rest = RestPosition(float(res.state("x_m")[-1]), float(res.state("y_m")[-1]), None, 0.05, 0.05)
+    settings = ReconstructionSettings(unknowns=("initial_speed",), horizon_s=T, intervals=int(round(T / 0.05)),
+                                      substeps=5)
+    problem = replace(truth, initial=replace(truth.initial, speed_mps=18.0), evidence=Evidence(rest=rest),
+                      reconstruction=settings, simulation=replace(truth.simulation, end_time_s=T))
+    rec = edsvs_opt.reconstruct(problem)
+    assert rec.success and rec.initial_speed_mps == pytest.approx(20.0, rel=0.01)
+    (effect,) = parameter_ranges(rec, {"surface.friction_factor": "uniform(0.9, 1.1)"}).effects
+    f = problem.surface.friction_factor
+    assert effect.derivative == pytest.approx(rec.initial_speed_mps / (2 * f), rel=0.01)
+
+
+@pytest.mark.parametrize("spec", ["uniform(0.6, 0.9)", "normal(1, 0.2)", "triangular(0.5, 0.6, 0.9)",
+                                  "truncnormal(0.8, 0.1, 0.7, 0.85)"])
+def test_prior_sd_matches_its_draws(spec):
+    from edsvs_opt.distributions import parse_spec
+
+    path = parameter_path("surface.friction_factor")
+    dist = parse_spec(spec, path).resolved(path)
+    draws = dist.draw(np.random.default_rng(3), 200_000)
+    assert _sd(dist) == pytest.approx(float(np.std(draws)), rel=0.01)
+
+
+def test_bad_priors_are_clear_errors(braking):
+    _, rec = braking
+    with pytest.raises(InputError, match="expected a mapping of parameter paths"):
+        parameter_ranges(rec, {})
+    with pytest.raises(InputError, match="unknown"):
+        parameter_ranges(rec, {"vehicle.masss": "normal(1300 kg, 50 kg)"})
+    with pytest.raises(InputError, match="expected a distribution"):
+        parameter_ranges(rec, {"vehicle.mass": ["1200 kg", "1300 kg"]})
+    with pytest.raises(InputError, match="is an unknown of this reconstruction"):
+        parameter_ranges(rec, {"initial.speed": Distribution("normal", ("45 mph", "1 mph"))})
+    failed = replace(rec, success=False)
+    with pytest.raises(InputError, match="did not converge"):
+        parameter_ranges(failed, {"vehicle.mass": "normal(1300 kg, 50 kg)"})
