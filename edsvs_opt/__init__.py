@@ -8,6 +8,8 @@ Quick use::
     result.write("out/lane_change")
     table = edsvs_opt.sweep(problem, {"surface.friction_factor": "uniform(0.6, 0.9)"}, samples=400, seed=1)
     ranked = edsvs_opt.sensitivities(problem, ["travel_distance_m"], ["surface.friction_factor", "vehicle.mass"])
+    rec = edsvs_opt.reconstruct(edsvs_opt.load_problem("problems/reconstruction/braking_turn_edr.toml"))
+    ranges = edsvs_opt.parameter_ranges(rec, {"surface.friction_factor": "uniform(0.7, 0.9)"})
 """
 
 from .errors import InputError
@@ -15,6 +17,7 @@ from .loader import load_problem, load_vehicle
 from .problem import InitialState, Problem, SimulationControls
 from .simulate import simulate
 from .reconstruction import Reconstruction, reconstruct
+from .reconstruction.parametric import parameter_ranges
 from .distributions import Distribution, Normal, Triangular, TruncatedNormal, Uniform
 from .sensitivity import sensitivities
 from .sweeps import sweep
@@ -24,5 +27,5 @@ from .vehicle import Tire, Vehicle, Wheels
 __version__ = "0.1.0"
 
 __all__ = ["InputError", "load_problem", "load_vehicle", "simulate", "reconstruct", "Reconstruction", "Problem", "InitialState",
-           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "sweep", "sensitivities", "Distribution",
+           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "sweep", "sensitivities", "parameter_ranges", "Distribution",
            "Uniform", "Normal", "TruncatedNormal", "Triangular", "__version__"]

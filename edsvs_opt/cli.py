@@ -83,6 +83,15 @@ def reconstruction_report(rec: object) -> str:
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu, 2)}{band}",
         f"  unknowns         {', '.join(s['unknowns'])}",
     ]
+    pr = s.get("parameter_ranges")
+    if pr:
+        lo, hi = pr["initial_speed_ci95_mps"]
+        def pct(x: float) -> str:
+            return f"{100 * x:.0f} %" if x >= 0.005 else "<1 %"
+
+        shares = ", ".join(f"{p['path']} {pct(p['share'])}" for p in pr["parameters"])
+        lines.append(f"  with parameters  95 %: {display(lo, 'speed', sysu, 2)} to {display(hi, 'speed', sysu, 2)} "
+                     f"(variance: measurement {pct(pr['measurement_share'])}, {shares})")
     for name, e in s["estimates"].items():
         if name == "initial_speed":
             continue

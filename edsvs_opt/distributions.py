@@ -137,20 +137,21 @@ def _arg(text: str) -> Any:
         return t
 
 
-def parse_spec(spec: Any, path: ParameterPath) -> Distribution | list[float]:
+def parse_spec(spec: Any, path: ParameterPath, where: str | None = None) -> Distribution | list[float]:
     """A ``vary`` value for ``path``: a :class:`Distribution` (SI) or a grid (list of SI values).
 
     Accepts a list or tuple (a grid), a :class:`Distribution`, or text: ``'uniform(0.6, 0.9)'``,
-    ``'linspace(40 mph, 60 mph, 5)'``, ``'[40 mph, 50 mph]'``.
+    ``'linspace(40 mph, 60 mph, 5)'``, ``'[40 mph, 50 mph]'``. ``where`` names the value in errors
+    (default ``vary['<path>']``).
     """
-    where = f"vary[{path.path!r}]"
+    where = where or f"vary[{path.path!r}]"
     if isinstance(spec, Distribution):
         return spec.resolved(path)
     if isinstance(spec, str):
         text = spec.strip()
         if text.startswith("[") and text.endswith("]"):
             items = [s for s in text[1:-1].split(",") if s.strip()]
-            return parse_spec([_arg(s) for s in items], path)
+            return parse_spec([_arg(s) for s in items], path, where)
         m = _CALL.match(text)
         if m is None:
             raise InputError(f"{where} = {spec!r}: expected a distribution such as 'uniform(0.6, 0.9)' "
@@ -162,7 +163,7 @@ def parse_spec(spec: Any, path: ParameterPath) -> Distribution | list[float]:
                 raise InputError(f"{where} = {spec!r}: expected linspace(first, last, count) with a whole count "
                                  f">= 1", field=path.path)
             lo, hi = path.parse(args[0], where), path.parse(args[1], where)
-            return parse_spec(list(np.linspace(lo, hi, int(args[2]))), path)
+            return parse_spec(list(np.linspace(lo, hi, int(args[2]))), path, where)
         if name not in DISTRIBUTIONS:
             raise InputError(f"{where} = {spec!r}: unknown distribution {name!r}; expected one of "
                              f"{', '.join(DISTRIBUTIONS)} or linspace", field=path.path)

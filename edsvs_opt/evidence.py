@@ -221,6 +221,10 @@ class ReconstructionSettings:
     known : tuple of str
         Names held at their problem-file values although they would be unknowns by default
         (:data:`POSE_UNKNOWNS` with position evidence; see :meth:`with_pose_defaults`).
+    priors : tuple of (str, Distribution)
+        Fixed parameters' uncertainty (``[uncertainty]``): parameter paths with resolved (SI)
+        distributions; a solved reconstruction then also reports the interval that includes them
+        (:func:`~edsvs_opt.reconstruction.parametric.parameter_ranges`).
     """
 
     unknowns: tuple[str, ...]
@@ -238,6 +242,7 @@ class ReconstructionSettings:
     tolerance: float = 1e-7
     hessian: str = "exact"
     known: tuple[str, ...] = ()
+    priors: tuple = ()
 
     def __post_init__(self) -> None:
         bad = [u for u in self.unknowns if u not in UNKNOWNS]

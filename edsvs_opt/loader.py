@@ -8,6 +8,7 @@ values raise :class:`InputError` naming the key path and the value. The schema i
 from __future__ import annotations
 
 import difflib
+from dataclasses import replace
 import math
 import tomllib
 import warnings
@@ -338,6 +339,34 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
 
 # ----------------------------------------------------------------------------------------------- problem
 
+def _priors(sec: Section) -> tuple:
+    """``[uncertainty]``: parameter paths (quoted dotted keys or nested tables) to distributions."""
+    from .distributions import Distribution, parse_spec
+    from .paths import parameter_path
+
+    flat, todo = [], [(k, k, v) for k, v in sec.data.items()]
+    while todo:
+        top, k, v = todo.pop(0)
+        if isinstance(v, dict):
+            todo += [(top, f"{k}.{kk}", vv) for kk, vv in v.items()]
+        else:
+            flat.append((top, k, v))
+    out = []
+    for top, k, v in flat:
+        sec.used.add(top)
+        field = f"uncertainty.{k}"
+        path = parameter_path(k, field=field)
+        dist = parse_spec(v, path, field)
+        if not isinstance(dist, Distribution):
+            raise InputError(f"{field} = {shown(v)}: expected a distribution (uniform, normal, truncnormal or "
+                             f"triangular), not a grid of values", field=field)
+        out.append((path.path, dist))
+    if not out:
+        raise InputError("[uncertainty]: expected at least one parameter path = distribution", field="uncertainty")
+    sec.done()
+    return tuple(out)
+
+
 def load_problem(path: str | Path) -> Problem:
     """Load a problem file (TOML): vehicle, surface, initial state, driver tables, simulation controls.
 
@@ -478,6 +507,11 @@ def _load_problem(path: Path) -> Problem:
         evidence = _evidence(top.sub("evidence"), path.parent, reconstruction)
         reconstruction = reconstruction.with_pose_defaults(evidence)
         _warn_unused_by_reconstruction(s, sim, reconstruction.timestep_s)
+        if top.has("uncertainty"):
+            reconstruction = replace(reconstruction, priors=_priors(top.sub("uncertainty")))
+    elif top.has("uncertainty"):
+        raise InputError("[uncertainty] given without [reconstruction]: priors widen a reconstruction's interval "
+                         "(for a forward run, vary parameters with 'edsvs-opt sweep')", field="uncertainty")
     top.done()
     return Problem(name=name, vehicle=vehicle, surface=surface, initial=initial, driver=driver, simulation=sim,
                    units=units, path=path, evidence=evidence, reconstruction=reconstruction)

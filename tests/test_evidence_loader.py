@@ -638,3 +638,39 @@ def test_edr_outside_the_horizon_at_its_offset(tmp_path):
     d = setp(base(), "evidence.edr", edr() | {"time_offset": "2.5 s"})
     e = error(tmp_path, d)
     assert e.field == "evidence.edr.time" and "sample at 2 s" in str(e) and "4.5 s on the model's clock" in str(e)
+
+
+# ----------------------------------------------------------------------------------------- [uncertainty]
+
+def test_uncertainty_priors_as_dotted_keys_and_nested_tables_in_si(tmp_path):
+    d = base()
+    d["uncertainty"] = {"surface.friction_factor": "uniform(0.7, 0.9)",
+                        "vehicle": {"mass": "normal(3000 lb, 100 lb)"}}
+    pr = load(tmp_path, d)
+    priors = dict(pr.reconstruction.priors)
+    assert set(priors) == {"surface.friction_factor", "vehicle.mass"}
+    assert priors["surface.friction_factor"].name == "uniform"
+    assert priors["surface.friction_factor"].args == pytest.approx((0.7, 0.9))
+    assert priors["vehicle.mass"].args == pytest.approx((3000 * 0.45359237, 100 * 0.45359237))
+
+
+@pytest.mark.parametrize("prior, message", [
+    ({"vehicle.masss": "normal(1300 kg, 50 kg)"}, "uncertainty.vehicle.masss"),
+    ({"vehicle.mass": ["1200 kg", "1300 kg"]}, "uncertainty.vehicle.mass = ['1200 kg', '1300 kg']: expected a "
+                                                 "distribution (uniform, normal, truncnormal or triangular), not a "
+                                                 "grid of values"),
+    ({"surface.friction_factor": "uniform(0.9, 0.7)"}, "expected lo < hi (the range is empty)"),
+    ({}, "[uncertainty]: expected at least one parameter path = distribution"),
+])
+def test_uncertainty_errors(tmp_path, prior, message):
+    d = base()
+    d["uncertainty"] = prior
+    assert message in str(error(tmp_path, d))
+
+
+def test_uncertainty_without_a_reconstruction_is_refused(tmp_path):
+    d = base()
+    for k in ("reconstruction", "evidence"):
+        d.pop(k)
+    d["uncertainty"] = {"vehicle.mass": "normal(1300 kg, 50 kg)"}
+    assert str(error(tmp_path, d)).startswith("[uncertainty] given without [reconstruction]")

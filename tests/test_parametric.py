@@ -111,3 +111,26 @@ def test_bad_priors_are_clear_errors(braking):
     failed = replace(rec, success=False)
     with pytest.raises(InputError, match="did not converge"):
         parameter_ranges(failed, {"vehicle.mass": "normal(1300 kg, 50 kg)"})
+
+
+def test_cli_reports_the_interval_with_the_problem_files_priors(tmp_path, capfd):
+    import json
+    import shutil
+
+    from edsvs_opt.cli import main
+
+    for f in BRAKING.parent.glob("braking_turn_edr_*.csv"):
+        shutil.copy(f, tmp_path / f.name)
+    problem = tmp_path / "with_priors.toml"
+    problem.write_text(BRAKING.read_text() + '\n[uncertainty]\n"surface.friction_factor" = "uniform(0.75, 0.95)"\n'
+                       'vehicle.mass = "normal(1300 kg, 50 kg)"\n')
+    code = main(["reconstruct", str(problem), "--out", str(tmp_path / "out"), "--no-plot"])
+    out, err = capfd.readouterr()
+    assert code == 0, out + err
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("with parameters"))
+    assert "surface.friction_factor" in line and "vehicle.mass" in line and "measurement" in line
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    pr = s["parameter_ranges"]
+    assert {p["path"] for p in pr["parameters"]} == {"surface.friction_factor", "vehicle.mass"}
+    lo, hi = pr["initial_speed_ci95_mps"]
+    assert lo <= s["initial_speed_ci95_mps"][0] and hi >= s["initial_speed_ci95_mps"][1]

@@ -155,11 +155,10 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
                 path.path.startswith("initial.") and f"initial_{path.path.split('.')[-1]}" in unknowns):
             raise InputError(f"priors[{key!r}]: {path.path} is an unknown of this reconstruction, estimated "
                              f"from the evidence; a prior applies to a fixed parameter", field="priors")
-        dist = spec if isinstance(spec, Distribution) else parse_spec(spec, path)
+        dist = parse_spec(spec, path, f"priors[{key!r}]")
         if not isinstance(dist, Distribution):
             raise InputError(f"priors[{key!r}] = {spec!r}: expected a distribution (uniform, normal, truncnormal, "
                              f"triangular), not a grid", field="priors")
-        dist = dist.resolved(path)
         value = path.get(problem)
         h = RELATIVE_STEP * (abs(value) if value != 0 else 1.0)
         # d/dp of the Lagrangian's gradient J^T r + G^T lam (scaled w) and of the constraints

@@ -164,6 +164,10 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     tx.last_scale = scale
     rec = _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
     rec.multipliers = np.asarray(lam_g).ravel()
+    if rec.success and rec.covariance is not None and problem.reconstruction.priors:
+        from .parametric import parameter_ranges
+
+        rec.parameter_ranges = parameter_ranges(rec, dict(problem.reconstruction.priors))
     return rec
 
 
