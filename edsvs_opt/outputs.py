@@ -178,3 +178,18 @@ def figure_writer(make: Callable[[], object]) -> Callable[[Path], None]:
     def write(path: Path) -> None:
         make().savefig(path, dpi=120)
     return write
+
+
+def atomic_savefig(fig: object, path: Path) -> None:
+    """Save the matplotlib ``fig`` as a PNG at ``path`` under a temporary name beside it, then rename it
+    (never a half-written figure under the final name; the mode by the umask)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".png")
+    os.close(fd)
+    try:
+        os.chmod(tmp, 0o666 & ~umask())
+        fig.savefig(tmp, dpi=120)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     written = [args.out / TABLE]
     if not args.no_plot:
         from .plot_sweep import plot_sweep
-        from .results import atomic_savefig
+        from .outputs import atomic_savefig
 
         written.append(args.out / "sweep.png")
         atomic_savefig(plot_sweep(table, units=problem.units), written[-1])

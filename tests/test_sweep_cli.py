@@ -64,7 +64,7 @@ def test_a_grid_from_the_command_line(tmp_path, capsys):
     ("surface.friction_factor=uniform(0.9, 0.6)", ["--samples", "4"], "the range is empty"),
     ("surface.friction_factor", ["--samples", "4"], "expected PATH=SPEC"),
     ("surface.friction_factor=uniform(0.6, 0.9)", [], "samples: missing"),
-    ("initial.speed=normal(45 kmh, 2 mph)", ["--samples", "4"], "not a quantity; expected a speed"),
+    ("initial.speed=normal(45 kmh, 2 mph)", ["--samples", "4"], "not a quantity (unknown unit 'kmh'); expected a speed"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, vary, extra, message):
     out = tmp_path / "bad"
