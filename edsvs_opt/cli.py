@@ -83,6 +83,12 @@ def reconstruction_report(rec: object) -> str:
         f"  initial speed    {display(s['initial_speed_mps'], 'speed', sysu, 2)}{band}",
         f"  unknowns         {', '.join(s['unknowns'])}",
     ]
+    mc = s.get("monte_carlo")
+    if mc:
+        lo, hi = mc["initial_speed_ci95_mps"]
+        lines.append(f"  Monte Carlo      95 %: {display(lo, 'speed', sysu, 2)} to {display(hi, 'speed', sysu, 2)} "
+                     f"({mc['converged']} of {mc['samples']} re-solves converged; parameters' sd "
+                     f"{display(mc['parameter_sd_mps'], 'speed', sysu, 3)})")
     pr = s.get("parameter_ranges")
     if pr:
         lo, hi = pr["initial_speed_ci95_mps"]
@@ -123,6 +129,14 @@ def _reconstruct(args: argparse.Namespace) -> int:
     if problem.reconstruction is None:
         raise InputError(f"{args.problem}: no [reconstruction] section; expected a reconstruction problem "
                          f"(use 'edsvs-opt simulate' for a forward run)", field="reconstruction")
+    if args.monte_carlo is not None:
+        if args.monte_carlo < 2:
+            raise InputError(f"--monte-carlo {args.monte_carlo}: expected a whole number of re-solves >= 2",
+                             field="--monte-carlo")
+        if not problem.reconstruction.priors:
+            raise InputError(f"--monte-carlo: {args.problem} has no [uncertainty] priors to draw from",
+                             field="--monte-carlo")
+
     def stage_line(st: dict) -> None:
         if not args.quiet and st.get("start", 0) and st["smoothing"] == problem.reconstruction.smoothing[0]:
             print("  the first start did not converge: solving again from the second", flush=True)
@@ -131,6 +145,10 @@ def _reconstruct(args: argparse.Namespace) -> int:
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
 
     rec = reconstruct(problem, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)
+    if args.monte_carlo is not None and rec.success and rec.covariance is not None:
+        from .reconstruction.parametric import monte_carlo_ranges
+
+        rec.monte_carlo = monte_carlo_ranges(rec, dict(problem.reconstruction.priors), args.monte_carlo, args.seed)
     with _writing():
         paths = rec.write(args.out, plot=not args.no_plot)
     print(reconstruction_report(rec))
@@ -162,6 +180,9 @@ def parser() -> argparse.ArgumentParser:
     rec.add_argument("--write-problem", type=Path, metavar="FILE",
                      help="also write the reconstructed motion as a problem file that 'simulate' replays")
     rec.add_argument("--quiet", action="store_true", help="no line per smoothing stage (the result is printed)")
+    rec.add_argument("--monte-carlo", type=int, metavar="N",
+                     help="also re-solve N times with the [uncertainty] priors drawn (warm-started)")
+    rec.add_argument("--seed", type=int, help="seed of the Monte Carlo draws (the same seed, the same draws)")
     rec.set_defaults(run=_reconstruct)
     from .sweep_cli import add_parser as add_sweep_parser
 

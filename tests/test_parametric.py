@@ -21,7 +21,7 @@ from edsvs_opt.distributions import Distribution
 from edsvs_opt.errors import InputError
 from edsvs_opt.evidence import Evidence, ReconstructionSettings, RestPosition
 from edsvs_opt.paths import parameter_path
-from edsvs_opt.reconstruction.parametric import _sd, parameter_ranges
+from edsvs_opt.reconstruction.parametric import _sd, monte_carlo_ranges, parameter_ranges
 
 ROOT = Path(__file__).resolve().parents[1]
 BRAKING = ROOT / "problems" / "reconstruction" / "braking_turn_edr.toml"
@@ -61,7 +61,9 @@ def test_the_variances_add_and_the_shares_sum_to_one(braking):
     assert s["initial_speed_ci95_mps"] == [lo, hi] and len(s["parameters"]) == 2
 
 
-def test_locked_skid_to_a_surveyed_rest_follows_the_closed_form():
+@pytest.fixture(scope="module")
+def skid():
+    """A locked-wheel stop from 20 m/s (no antilock), reconstructed from its surveyed rest position alone."""
     veh = edsvs_opt.load_problem(BRAKING).vehicle
     veh = veh.with_overrides(tires=type(veh.tires)(**{w: replace(veh.tires[w], antilock=0.0)
                                                       for w in ("lf", "rf", "lr", "rr")}))
@@ -82,9 +84,38 @@ def test_locked_skid_to_a_surveyed_rest_follows_the_closed_form():
                       reconstruction=settings, simulation=replace(truth.simulation, end_time_s=T))
     rec = edsvs_opt.reconstruct(problem)
     assert rec.success and rec.initial_speed_mps == pytest.approx(20.0, rel=0.01)
+    return problem, rec
+
+
+def test_locked_skid_to_a_surveyed_rest_follows_the_closed_form(skid):
+    problem, rec = skid
     (effect,) = parameter_ranges(rec, {"surface.friction_factor": "uniform(0.9, 1.1)"}).effects
     f = problem.surface.friction_factor
     assert effect.derivative == pytest.approx(rec.initial_speed_mps / (2 * f), rel=0.01)
+
+
+def test_monte_carlo_re_solves_follow_the_closed_form_and_agree_with_the_linearised_spread(skid):
+    problem, rec = skid
+    priors = {"surface.friction_factor": "uniform(0.9, 1.1)"}
+    mc = monte_carlo_ranges(rec, priors, samples=24, seed=4)
+    assert mc.converged == mc.samples == 24
+    f = mc.draws["surface.friction_factor"]
+    # every re-solve on the closed form v0 = sqrt(2 mu f g d): v0 scales as sqrt(f)
+    np.testing.assert_allclose(mc.speeds_mps, rec.initial_speed_mps * np.sqrt(f / problem.surface.friction_factor),
+                               rtol=0.004)
+    lin = parameter_ranges(rec, priors)
+    # the spread of these draws through the linearised derivative: the re-solves' spread to 2 %
+    d = lin.effects[0].derivative
+    assert mc.parameter_sd_mps == pytest.approx(abs(d) * float(np.std(f, ddof=1)), rel=0.02)
+    # and within 15 % of the prior's linearised spread, give or take the 24 draws' sampling (3 sd: 27 %)
+    assert mc.parameter_sd_mps == pytest.approx(lin.effects[0].sd_speed_mps, rel=0.15 + 0.27)
+    assert mc.total_sd_mps >= mc.measurement_sd_mps
+    again = monte_carlo_ranges(rec, priors, samples=24, seed=4)
+    np.testing.assert_array_equal(again.speeds_mps, mc.speeds_mps)  # reproducible from the seed
+    lo, hi = mc.ci95_mps
+    assert lo < rec.initial_speed_mps < hi
+    with pytest.raises(InputError, match="samples = 1: expected a whole number >= 2"):
+        monte_carlo_ranges(rec, priors, samples=1)
 
 
 @pytest.mark.parametrize("spec", ["uniform(0.6, 0.9)", "normal(1, 0.2)", "triangular(0.5, 0.6, 0.9)",
@@ -124,7 +155,8 @@ def test_cli_reports_the_interval_with_the_problem_files_priors(tmp_path, capfd)
     problem = tmp_path / "with_priors.toml"
     problem.write_text(BRAKING.read_text() + '\n[uncertainty]\n"surface.friction_factor" = "uniform(0.75, 0.95)"\n'
                        'vehicle.mass = "normal(1300 kg, 50 kg)"\n')
-    code = main(["reconstruct", str(problem), "--out", str(tmp_path / "out"), "--no-plot"])
+    code = main(["reconstruct", str(problem), "--out", str(tmp_path / "out"), "--no-plot", "--monte-carlo", "6",
+                 "--seed", "2"])
     out, err = capfd.readouterr()
     assert code == 0, out + err
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("with parameters"))
@@ -134,3 +166,18 @@ def test_cli_reports_the_interval_with_the_problem_files_priors(tmp_path, capfd)
     assert {p["path"] for p in pr["parameters"]} == {"surface.friction_factor", "vehicle.mass"}
     lo, hi = pr["initial_speed_ci95_mps"]
     assert lo <= s["initial_speed_ci95_mps"][0] and hi >= s["initial_speed_ci95_mps"][1]
+    mc = s["monte_carlo"]
+    assert mc["samples"] == 6 and mc["converged"] == 6 and mc["total_sd_mps"] >= pr["measurement_sd_mps"]
+    assert "Monte Carlo      95 %:" in out and "6 of 6 re-solves converged" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--monte-carlo", "5"], "has no [uncertainty] priors to draw from"),
+    (["--monte-carlo", "1"], "--monte-carlo 1: expected a whole number of re-solves >= 2"),
+])
+def test_cli_monte_carlo_errors_before_the_run(tmp_path, capfd, argv, message):
+    from edsvs_opt.cli import main
+
+    code = main(["reconstruct", str(BRAKING), "--out", str(tmp_path / "out"), *argv])
+    out, err = capfd.readouterr()
+    assert code == 2 and message in err and err.count("\n") == 1 and not (tmp_path / "out").exists()

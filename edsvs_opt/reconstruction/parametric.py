@@ -103,6 +103,33 @@ def _sd(dist: Distribution) -> float:
     return sd * math.sqrt(max(1 + t1 - t2 * t2, 0.0))
 
 
+def _check(rec: Any, priors: Any) -> None:
+    if not rec.success or rec.covariance is None or rec.scale is None:
+        raise InputError("parameter ranges need a solved reconstruction with its covariance; this one "
+                         f"{'did not converge' if not rec.success else 'has no covariance'}", field="priors")
+    if not isinstance(priors, Mapping) or not priors:
+        raise InputError(f"priors = {priors!r}: expected a mapping of parameter paths to distributions",
+                         field="priors")
+
+
+def _resolved(problem: Any, priors: Mapping[str, Any]) -> list[tuple[Any, Distribution]]:
+    """The priors as (ParameterPath, resolved Distribution); a prior on an unknown is refused."""
+    unknowns = set(problem.reconstruction.unknowns)
+    out = []
+    for key, spec in priors.items():
+        path = parameter_path(key, field="priors")
+        if path.path.split(".")[-1] in {"friction_factor"} and "friction_factor" in unknowns or (
+                path.path.startswith("initial.") and f"initial_{path.path.split('.')[-1]}" in unknowns):
+            raise InputError(f"priors[{key!r}]: {path.path} is an unknown of this reconstruction, estimated "
+                             f"from the evidence; a prior applies to a fixed parameter", field="priors")
+        dist = parse_spec(spec, path, f"priors[{key!r}]")
+        if not isinstance(dist, Distribution):
+            raise InputError(f"priors[{key!r}] = {spec!r}: expected a distribution (uniform, normal, truncnormal, "
+                             f"triangular), not a grid", field="priors")
+        out.append((path, dist))
+    return out
+
+
 def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     """The initial speed's 95 % interval with the uncertainty of fixed parameters, linearised.
 
@@ -124,15 +151,9 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     """
     from .solve import decision_bounds, parameter_vector
 
-    if not rec.success or rec.covariance is None:
-        raise InputError("parameter ranges need a solved reconstruction with its covariance; this one "
-                         f"{'did not converge' if not rec.success else 'has no covariance'}", field="priors")
-    if not isinstance(priors, Mapping) or not priors:
-        raise InputError(f"priors = {priors!r}: expected a mapping of parameter paths to distributions",
-                         field="priors")
+    _check(rec, priors)
     problem, tx = rec.problem, rec.transcription
-    unknowns = set(problem.reconstruction.unknowns)
-    scale = tx.last_scale
+    scale = rec.scale
     ws = rec.w / scale
     eps = problem.reconstruction.smoothing[-1]
     params = parameter_vector(tx, problem, eps, scale)
@@ -149,16 +170,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     grad[iu], grad[iv] = u0 / spd * scale[iu], v0 / spd * scale[iv]
 
     effects = []
-    for key, spec in priors.items():
-        path = parameter_path(key, field="priors")
-        if path.path.split(".")[-1] in {"friction_factor"} and "friction_factor" in unknowns or (
-                path.path.startswith("initial.") and f"initial_{path.path.split('.')[-1]}" in unknowns):
-            raise InputError(f"priors[{key!r}]: {path.path} is an unknown of this reconstruction, estimated "
-                             f"from the evidence; a prior applies to a fixed parameter", field="priors")
-        dist = parse_spec(spec, path, f"priors[{key!r}]")
-        if not isinstance(dist, Distribution):
-            raise InputError(f"priors[{key!r}] = {spec!r}: expected a distribution (uniform, normal, truncnormal, "
-                             f"triangular), not a grid", field="priors")
+    for path, dist in _resolved(problem, priors):
         value = path.get(problem)
         h = RELATIVE_STEP * (abs(value) if value != 0 else 1.0)
         # d/dp of the Lagrangian's gradient J^T r + G^T lam (scaled w) and of the constraints
@@ -182,3 +194,89 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
            for p, v, sd, d in effects]
     out.sort(key=lambda e: -e.share)
     return ParameterRanges(float(rec.initial_speed_mps), meas, total, meas**2 / var if var > 0 else 1.0, tuple(out))
+
+
+
+@dataclass(frozen=True)
+class MonteCarloRanges:
+    """The initial speed over re-solves with the parameters drawn from their priors (SI).
+
+    ``speeds_mps`` holds the re-solved initial speed of every converged draw; ``parameter_sd_mps`` is
+    their sd (what the parameters alone spread), ``total_sd_mps`` adds the measurement sd in
+    quadrature, and ``ci95_mps`` is the nominal speed +- 1.96 ``total_sd_mps`` (the quantiles of the
+    re-solved speeds themselves are in :meth:`summary`), to set beside the linearised interval.
+    """
+
+    initial_speed_mps: float
+    speeds_mps: np.ndarray
+    draws: dict
+    converged: int
+    samples: int
+    measurement_sd_mps: float
+    parameter_sd_mps: float
+    total_sd_mps: float
+    ci95_mps: tuple[float, float]
+
+    def summary(self) -> dict[str, Any]:
+        return {"samples": self.samples, "converged": self.converged, "parameter_sd_mps": self.parameter_sd_mps,
+                "total_sd_mps": self.total_sd_mps, "initial_speed_ci95_mps": list(self.ci95_mps),
+                "initial_speed_quantiles_mps": {q: float(np.quantile(self.speeds_mps, q / 100))
+                                                for q in (2.5, 50, 97.5)} if len(self.speeds_mps) else None}
+
+
+def monte_carlo_ranges(rec: Any, priors: Mapping[str, Any], samples: int = 200, seed: int | None = None
+                       ) -> MonteCarloRanges:
+    """The initial speed's range by re-solving with the parameters drawn from their priors.
+
+    Each draw is solved by IPOPT on the last smoothing stage, warm-started from ``rec``'s solution (a
+    few iterations where the parameters move the solution little). Reproducible from ``seed``.
+
+    Parameters
+    ----------
+    rec : Reconstruction
+        A solved reconstruction (with its covariance).
+    priors : mapping
+        As for :func:`parameter_ranges`.
+    samples : int
+        Draws (>= 2).
+    seed : int, optional
+        Seed of the draws.
+
+    Returns
+    -------
+    MonteCarloRanges
+    """
+    from .solve import decision_bounds, parameter_vector
+
+    _check(rec, priors)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 2:
+        raise InputError(f"samples = {samples!r}: expected a whole number >= 2", field="samples")
+    problem, tx = rec.problem, rec.transcription
+    scale = rec.scale
+    ws = rec.w / scale
+    eps = problem.reconstruction.smoothing[-1]
+    lbw, ubw = (b / scale for b in decision_bounds(tx, problem))
+    lbg, ubg = tx.constraint_bounds()
+    resolved = _resolved(problem, priors)
+    rng = np.random.default_rng(seed)
+    draws = {p.path: d.draw(rng, samples) for p, d in resolved}
+    solver = tx.solver(0, None)
+    iu, iv = IX["u_mps"], IX["v_mps"]
+    speeds, kept = [], []
+    for i in range(samples):
+        pr = problem
+        for p, _ in resolved:
+            pr = p.set(pr, float(draws[p.path][i]))
+        sol = solver(x0=ws, p=parameter_vector(tx, pr, eps, scale), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg,
+                     lam_g0=rec.multipliers)
+        if solver.stats()["success"]:
+            w = np.asarray(sol["x"]).ravel() * scale
+            speeds.append(math.hypot(w[iu], w[iv]))
+            kept.append(i)
+    speeds_a = np.array(speeds)
+    meas = float(rec.covariance.initial_speed_sd_mps)
+    psd = float(np.std(speeds_a, ddof=1)) if len(speeds_a) > 1 else math.nan
+    total = math.sqrt(meas**2 + psd**2)
+    v0 = float(rec.initial_speed_mps)
+    return MonteCarloRanges(v0, speeds_a, {k: v[kept] for k, v in draws.items()}, len(speeds_a), samples, meas, psd,
+                            total, (v0 - Z95 * total, v0 + Z95 * total))

@@ -124,7 +124,9 @@ class Reconstruction:
     messages: list[str] = field(default_factory=list)
     initial_speed_mps: float = 0.0
     multipliers: np.ndarray | None = None  # IPOPT's constraint multipliers at the reported iterate
+    scale: np.ndarray | None = None  # the decision variables' scales of that solve
     parameter_ranges: Any = None  # ParameterRanges with the settings' priors (parametric.py), or None
+    monte_carlo: Any = None  # MonteCarloRanges over those priors, when asked for (parametric.py)
 
     @property
     def iterations(self) -> int:
@@ -323,6 +325,7 @@ class Reconstruction:
             "initial_speed_mps": self.initial_speed_mps,
             "initial_speed_ci95_mps": list(ci) if ci else None,
             "parameter_ranges": self.parameter_ranges.summary() if self.parameter_ranges is not None else None,
+            "monte_carlo": self.monte_carlo.summary() if self.monte_carlo is not None else None,
             "residual_rms": {k: v["rms"] for k, v in self.channels.items()},
             "residual_rms_sigma": {k: v["rms_sigma"] for k, v in self.channels.items()},
             "replay_max_deviation_m": self.replay_max_deviation_m(),

@@ -163,7 +163,7 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     solve_s = time.perf_counter() - t0
     tx.last_scale = scale
     rec = _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
-    rec.multipliers = np.asarray(lam_g).ravel()
+    rec.multipliers, rec.scale = np.asarray(lam_g).ravel(), scale
     if rec.success and rec.covariance is not None and problem.reconstruction.priors:
         from .parametric import parameter_ranges
 
