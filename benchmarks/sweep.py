@@ -21,8 +21,13 @@ stop at rest before 5 s). The samples are 1,000 draws (seed 1) of the friction f
   d(v^2 / (2 mu_s f g))/df; ``sensitivity_s`` the reverse-mode Jacobian's time and
   ``sensitivity_fwd_rev_max_rel_diff`` forward against reverse.
 
-``linearised_s`` and ``monte_carlo_200_s`` (the reconstruction's intervals) are printed as ``nan``:
-they belong to the reconstruction half of issue 9. The last line is ``key=value`` pairs
+* ``linearised_s``: :func:`edsvs_opt.parameter_ranges` of the video lane change
+  (``problems/reconstruction/lane_change_video.toml``) with priors on the friction factor, the mass and
+  the CG height, after its solve; ``monte_carlo_200_s``: 200 warm-started re-solves of it
+  (:func:`~edsvs_opt.reconstruction.parametric.monte_carlo_ranges`; ``--quick``: 20, scaled to 200),
+  with ``linearised_over_mc_sd`` the linearised parameters' sd over the re-solves' spread.
+
+The last line is ``key=value`` pairs
 (:func:`report.finish`); nothing asserts a speed. ``--quick`` runs 40 samples.
 
 Run from anywhere: ``python benchmarks/sweep.py [--quick] [--samples N]``.
@@ -84,6 +89,30 @@ def sensitivity_check() -> dict[str, float]:
             "sensitivity_s": t_rev, "nan_in_jacobian": float(np.isnan(rev).any() or np.isnan(fwd).any())}
 
 
+PRIORS = {"surface.friction_factor": "uniform(0.9, 1.1)", "vehicle.mass": "normal(1300 kg, 50 kg)",
+          "vehicle.cg_height": "normal(0.5 m, 3 cm)"}
+
+
+def reconstruction_intervals(n_mc: int) -> tuple[float, float, float]:
+    """Seconds of the linearised interval and of 200 (scaled from ``n_mc``) Monte Carlo re-solves of
+    the video lane change, and the linearised parameters' sd over the re-solves' spread."""
+    from edsvs_opt.reconstruction.parametric import monte_carlo_ranges
+
+    pr = edsvs_opt.load_problem(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    rec = edsvs_opt.reconstruct(pr)
+    t0 = time.perf_counter()
+    lin = edsvs_opt.parameter_ranges(rec, PRIORS)
+    lin_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mc = monte_carlo_ranges(rec, PRIORS, n_mc, seed=1)
+    mc_s = (time.perf_counter() - t0) * 200 / n_mc
+    lin_par = float(np.sqrt(sum(e.sd_speed_mps**2 for e in lin.effects)))
+    print(f"  reconstruction intervals (video lane change): linearised {lin_s:.2f} s, {n_mc} re-solves "
+          f"{mc_s * n_mc / 200:.2f} s ({mc.converged} converged); parameters' sd linearised {lin_par:.4f} m/s, "
+          f"re-solved {mc.parameter_sd_mps:.4f} m/s")
+    return lin_s, mc_s, lin_par / mc.parameter_sd_mps
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="40 samples (a smoke run)")
@@ -116,6 +145,7 @@ def main() -> int:
     terms = table["termination"].value_counts().to_dict()
     steps = float(np.sum(table["termination_time_s"].to_numpy()) / problem.simulation.timestep_s)
 
+    lin_s, mc_s, ratio = reconstruction_intervals(20 if args.quick else 200)
     sens = sensitivity_check()
     if sens["nan_in_jacobian"]:
         failures.append("NaN in a sensitivity Jacobian")
@@ -139,7 +169,8 @@ def main() -> int:
           "sensitivity_closed_form_rel_err": f"{sens['sensitivity_closed_form_rel_err']:.3e}",
           "sensitivity_fwd_rev_max_rel_diff": f"{sens['sensitivity_fwd_rev_max_rel_diff']:.3e}",
           "sensitivity_s": f"{sens['sensitivity_s']:.3f}",
-          "linearised_s": "nan", "monte_carlo_200_s": "nan",
+          "linearised_s": f"{lin_s:.3f}", "monte_carlo_200_s": f"{mc_s:.3f}",
+          "linearised_over_mc_sd": f"{ratio:.3f}", "target_linearised_s": "0.2", "target_monte_carlo_200_s": "40",
           "target_sweep_over_loop": "1.7", "target_sweep_s": "10"}
     return finish(kv, failures)
 

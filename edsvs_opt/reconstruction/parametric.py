@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..distributions import Distribution, parse_spec
@@ -160,33 +161,34 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     lbw, ubw = (b / scale for b in decision_bounds(tx, problem))
     lam = np.asarray(rec.multipliers, dtype=float).ravel()
     # the exact Hessian of the Lagrangian: the parameters move the gaps, whose multipliers carry curvature
-    H = tx.opts["hess_lag"](ws, params, 1.0, lam)
-    H = np.asarray(H)
-    system = kkt(tx, ws, params, lbw, ubw, hessian=H + np.triu(H, 1).T)
+    H = ca.DM(tx.opts["hess_lag"](ws, params, 1.0, lam))
+    system = kkt(tx, ws, params, lbw, ubw, hessian=H + ca.triu(H, False).T)
     iu, iv = IX["u_mps"], IX["v_mps"]
     u0, v0 = rec.w[iu], rec.w[iv]
     spd = max(math.hypot(u0, v0), 1e-9)
     grad = np.zeros(system.n)
     grad[iu], grad[iv] = u0 / spd * scale[iu], v0 / spd * scale[iv]
 
-    effects = []
-    for path, dist in _resolved(problem, priors):
+    resolved = _resolved(problem, priors)
+    rhs, values = [], []
+    for path, _ in resolved:
         value = path.get(problem)
         h = RELATIVE_STEP * (abs(value) if value != 0 else 1.0)
         # d/dp of the Lagrangian's gradient J^T r + G^T lam (scaled w) and of the constraints
         grad_pm, g_pm = [], []
         for sgn in (1.0, -1.0):
             pv = parameter_vector(tx, path.shift(problem, sgn * h), eps, scale)
-            J, G, g = (np.asarray(m) for m in tx.f_jac(ws, pv))
-            r = np.asarray(tx.f_res(ws, pv)[2]).ravel()
-            grad_pm.append(J.T @ r + G.T @ lam)
-            g_pm.append(g.ravel())
+            J, G, g = tx.f_jac(ws, pv)
+            r = tx.f_res(ws, pv)[2]
+            grad_pm.append(np.asarray(ca.mtimes(J.T, r) + ca.mtimes(G.T, ca.DM(lam))).ravel())
+            g_pm.append(np.asarray(g).ravel())
         dgrad = (grad_pm[0] - grad_pm[1]) / (2 * h)
         dg = (g_pm[0] - g_pm[1]) / (2 * h)
-        rhs = np.concatenate([-dgrad, -dg[system.rows], np.zeros(len(system.active))])
-        dw = system.solve(rhs[:, None])[:system.n, 0]
-        deriv = float(grad @ dw)
-        effects.append((path, value, _sd(dist), deriv))
+        rhs.append(np.concatenate([-dgrad, -dg[system.rows], np.zeros(len(system.active))]))
+        values.append(value)
+    dw = system.solve(np.column_stack(rhs))[:system.n, :]  # one factorisation for every parameter
+    effects = [(path, value, _sd(dist), float(grad @ dw[:, k]))
+               for k, ((path, dist), value) in enumerate(zip(resolved, values))]
     meas = float(rec.covariance.initial_speed_sd_mps)
     var = meas**2 + sum((d * sd) ** 2 for _, _, sd, d in effects)
     total = math.sqrt(var)

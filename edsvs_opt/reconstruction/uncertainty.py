@@ -52,7 +52,7 @@ class KKT:
         return np.asarray(self.lin.solve(self.K, ca.DM(rhs)))
 
 
-def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: np.ndarray | None = None
+def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: ca.DM | None = None
         ) -> KKT:
     """:class:`KKT` at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``), on ``J^T J`` or on
     ``hessian`` when given; raises RuntimeError when the KKT matrix is singular."""
