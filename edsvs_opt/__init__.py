@@ -17,7 +17,7 @@ from .loader import load_problem, load_vehicle
 from .problem import InitialState, Problem, SimulationControls
 from .simulate import simulate
 from .reconstruction import Reconstruction, reconstruct
-from .reconstruction.parametric import parameter_ranges
+from .reconstruction.parametric import monte_carlo_ranges, parameter_ranges
 from .distributions import Distribution, Normal, Triangular, TruncatedNormal, Uniform
 from .sensitivity import sensitivities
 from .sweeps import sweep
@@ -27,5 +27,5 @@ from .vehicle import Tire, Vehicle, Wheels
 __version__ = "0.1.0"
 
 __all__ = ["InputError", "load_problem", "load_vehicle", "simulate", "reconstruct", "Reconstruction", "Problem", "InitialState",
-           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "sweep", "sensitivities", "parameter_ranges", "Distribution",
+           "SimulationControls", "Surface", "Tire", "Vehicle", "Wheels", "sweep", "sensitivities", "parameter_ranges", "monte_carlo_ranges", "Distribution",
            "Uniform", "Normal", "TruncatedNormal", "Triangular", "__version__"]
