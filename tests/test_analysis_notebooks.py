@@ -16,7 +16,8 @@ nbclient = pytest.importorskip("nbclient")
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = {"tour": ROOT / "notebooks" / "tire_model_tour.ipynb",
-             "uncertainty": ROOT / "notebooks" / "speed_range_uncertainty.ipynb"}
+             "uncertainty": ROOT / "notebooks" / "speed_range_uncertainty.ipynb",
+             "reconstruction": ROOT / "notebooks" / "lane_change_reconstruction.ipynb"}
 G = 9.80665
 MPH = 0.44704
 FT = 0.3048
@@ -48,6 +49,15 @@ print("REPORT" + _json.dumps({
     "closed_range_mph": [float(x) for x in np.quantile(closed_mph, [0.025, 0.5, 0.975])],
     "f_in_range": bool(mc["surface.friction_factor"].between(0.7, 1.0).all()),
     "figures": len(plt.get_fignums())}))
+''',
+    "reconstruction": '''
+import json as _json
+print("REPORT" + _json.dumps({
+    "success": bool(rec.success), "v0": rec.initial_speed_mps, "ci": list(rec.initial_speed_ci95_mps),
+    "v_true": v_true, "inside": float(inside), "replay_m": rec.replay_max_deviation_m(),
+    "lin_ci": list(lin.ci95_mps), "lin_par_sd": lin_par_sd, "mc_par_sd": mc.parameter_sd_mps,
+    "converged": mc.converged, "samples": mc.samples, "shares": float(lin.measurement_share + sum(e.share for e in lin.effects)),
+    "figures": len(plt.get_fignums()) + int(overview.axes != [])}))
 ''',
 }
 
@@ -107,6 +117,16 @@ def test_notebook_runs_and_its_numbers_are_the_physics(executed):
         assert r["terminations"] == ["at_rest", "at_rest"]
         assert abs(r["heading"][1]) < abs(r["heading"][0]) - 20  # antilock: less rotation
         assert r["marks_ft"][0] > r["marks_ft"][1] > 0
+    elif name == "reconstruction":
+        assert r["success"] and r["ci"][0] <= r["v_true"] <= r["ci"][1]  # the truth inside the 95 % interval
+        assert r["v0"] == pytest.approx(r["v_true"], rel=0.005)
+        assert r["inside"] >= 0.9 and r["replay_m"] < 0.5
+        # the priors widen the interval, never narrow it; the shares of the variance sum to one
+        assert r["lin_ci"][0] <= r["ci"][0] and r["lin_ci"][1] >= r["ci"][1]
+        assert r["shares"] == pytest.approx(1.0)
+        # the re-solves' spread is the linearised one, give or take 40 draws' sampling (sd ~11 %)
+        assert r["converged"] == r["samples"] == 40
+        assert r["mc_par_sd"] == pytest.approx(r["lin_par_sd"], rel=0.35)
     else:
         assert r["samples"] == 200 and r["rest"] >= 190 and r["f_in_range"]
         # the linearised spread matches the Monte Carlo's (first order about the centre)

@@ -79,6 +79,12 @@ def test_heading_not_pinned_after_a_time_with_its_band_at_the_end():
                    f"{hi:.0f} deg"]
 
 
+def test_a_wide_initial_heading_alone_is_left_to_its_estimate():
+    sd = np.full(11, math.radians(1.0))
+    sd[0] = math.radians(30.0)
+    assert Reconstruction._heading_not_pinned(_fake(heading_sd=sd)) == []
+
+
 def test_heading_pinned_within_the_limit_says_nothing():
     sd = np.full(11, PIN_LIMITS["heading"] / Z95 * 0.99)
     assert Reconstruction._heading_not_pinned(_fake(heading_sd=sd)) == []

@@ -211,11 +211,12 @@ class Reconstruction:
         return out
 
     def _heading_not_pinned(self) -> list[str]:
-        """The heading's span where its 95 % band is wider than ``PIN_LIMITS['heading']``."""
+        """The heading's span after t = 0 where its 95 % band is wider than ``PIN_LIMITS['heading']``."""
         sd = self.covariance.heading_sd
         if sd is None or not len(sd):
             return []
         wide = Z95 * sd > PIN_LIMITS["heading"]
+        wide[0] = False  # the initial heading is an estimate of its own (see estimates())
         if not wide.any():
             return []
         t, psi = self.node_times_s, self.X[IX["psi_rad"]]
