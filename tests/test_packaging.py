@@ -10,6 +10,7 @@ About 15 s.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -42,9 +43,13 @@ def _run(cmd: list[str], **kwargs) -> subprocess.CompletedProcess:
 
 @pytest.mark.skipif(sys.prefix == sys.base_prefix, reason="needs to run in a venv")
 def test_a_wheel_install_simulates_a_library_vehicle_from_any_folder(tmp_path):
+    # built from a copy of the sources: setuptools builds in the source tree (build/, *.egg-info), and
+    # the checkout must keep neither (a stale build/lib would ship deleted modules in the next wheel)
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "out", "*.egg-info",
+                                                             "__pycache__", ".pytest_cache", "*.so"))
     wheels = tmp_path / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels),
-          str(ROOT)])
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(src)])
     (wheel,) = wheels.glob("edsvs_opt-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for f in ("bmw_320i.toml", "SCHEMA.md", "SOURCES.md"):
