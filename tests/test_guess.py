@@ -8,8 +8,7 @@ import math
 import numpy as np
 
 import edsvs_opt
-from edsvs_opt.reconstruction.guess import (_refine, control_guess, evidence_misfit, hypothesis_guess, hypothesis_starts,
-                                            initial_guess)
+from edsvs_opt.reconstruction.guess import _refine, control_guess, evidence_misfit, hypothesis_starts, initial_guess
 from edsvs_opt.reconstruction.twins import make_case
 from edsvs_opt.reconstruction.unknowns import profiles
 
@@ -34,7 +33,7 @@ def test_misfit_of_the_truth_is_a_chi_square_of_the_observation_count():
 def test_spin_hypothesis_replaces_the_no_sideslip_guess_and_finds_the_spin():
     case = make_case("spin_to_rest", 7)  # a 7 deg steer step, rear wheels locked: the car spins 190 deg
     pr, profs, nodes, g, C = _start(case)
-    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    g2, C2 = hypothesis_starts(pr, profs, g, C, nodes)[0]
     assert g2 is not g
     truth = edsvs_opt.simulate(case.truth)
     d = g2["psi_rad"][-1] - truth.state("psi_rad")[-1]
@@ -46,7 +45,7 @@ def test_spin_hypothesis_replaces_the_no_sideslip_guess_and_finds_the_spin():
 
 def test_without_an_unknown_lockup_the_track_guess_stays():
     pr, profs, nodes, g, C = _start(make_case("lane_change", 2))
-    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    g2, C2 = hypothesis_starts(pr, profs, g, C, nodes)[0]
     assert g2 is g and C2 is C
 
 
@@ -54,7 +53,7 @@ def test_below_the_friction_limit_no_hypothesis_is_tried():
     # braking in a turn at 0.19 g, 69 % / 39 % lock-up: rolling tires; a spin hypothesis fits its CG track
     # better than the track guess's own inputs run open loop, so only the limit keeps it out
     pr, profs, nodes, g, C = _start(make_case("braking_turn", 12))
-    g2, C2 = hypothesis_guess(pr, profs, g, C, nodes)
+    g2, C2 = hypothesis_starts(pr, profs, g, C, nodes)[0]
     assert g2 is g and C2 is C
 
 

@@ -147,7 +147,6 @@ def test_failed_solve_returns_diagnostics_in_physics_words(truth):
 
 class _Tx:
     node_times = np.array([0.0, 0.5, 1.0])
-    last_scale = np.ones(7)
 
 
 @pytest.mark.parametrize("gap, status, expected, absent", [
@@ -162,7 +161,7 @@ def test_failure_messages_blame_a_gap_only_where_one_is_open(gap, status, expect
     gaps[5, 1] = gap
     channels = {"track_x": {"n": 4, "rms_sigma": 1.1, "worst_sigma": 2.0, "worst_time_s": 0.5}}
     stages = [{"status": status, "iterations": 200, "smoothing": 0.01}]
-    text = " ".join(failure_messages(None, _Tx(), stages, gaps, channels, 22.26))
+    text = " ".join(failure_messages(None, _Tx(), stages, gaps, channels, 22.26, np.ones(7)))
     assert expected in text and absent not in text
     assert "1.1 sigma RMS" in text and "49.8 mph" in text and "no interval" in text
 

@@ -184,7 +184,7 @@ def heading_unwrap_near(values: np.ndarray, reference: float) -> np.ndarray:
 
 
 HYPOTHESIS_STEER_DEG = (0.0, 2.0, -2.0, 4.0, -4.0, 7.0, -7.0, 10.0, -10.0)
-"""Road-wheel steer steps (deg) tried by :func:`hypothesis_guess`."""
+"""Road-wheel steer steps (deg) tried by :func:`hypothesis_starts`."""
 HYPOTHESIS_ONSETS_S = (0.1, 0.3, 0.6)
 """Steer-step onsets (s) tried; the brakes are tried from 0.1 s and 0.3 s after the steer."""
 HYPOTHESIS_MARGIN = 0.5
@@ -388,9 +388,3 @@ def hypothesis_starts(problem: Problem, profiles: tuple[Profile, ...], states: d
     chosen = (best_misfit < base_misfit * HYPOTHESIS_MARGIN
               and best_misfit <= HYPOTHESIS_RMS_SIGMA**2 * _observation_count(problem))
     return [(out, C), (states, controls)] if chosen else [(states, controls), (out, C)]
-
-
-def hypothesis_guess(problem: Problem, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
-                     controls: np.ndarray, nodes: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The first of :func:`hypothesis_starts`: the start a reconstruction tries first."""
-    return hypothesis_starts(problem, profiles, states, controls, nodes)[0]

@@ -29,7 +29,7 @@ from ..distributions import Distribution, parse_spec
 from ..errors import InputError
 from ..paths import parameter_path
 from .transcription import IX
-from .uncertainty import Z95, kkt
+from .uncertainty import Z95, initial_speed_gradient, kkt
 
 RELATIVE_STEP = 1e-4
 """Central-difference step of a parameter, as a share of its value (absolute where the value is 0)."""
@@ -163,11 +163,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     # the exact Hessian of the Lagrangian: the parameters move the gaps, whose multipliers carry curvature
     H = ca.DM(tx.opts["hess_lag"](ws, params, 1.0, lam))
     system = kkt(tx, ws, params, lbw, ubw, hessian=H + ca.triu(H, False).T)
-    iu, iv = IX["u_mps"], IX["v_mps"]
-    u0, v0 = rec.w[iu], rec.w[iv]
-    spd = max(math.hypot(u0, v0), 1e-9)
-    grad = np.zeros(system.n)
-    grad[iu], grad[iv] = u0 / spd * scale[iu], v0 / spd * scale[iv]
+    grad = initial_speed_gradient(rec.w, scale)
 
     resolved = _resolved(problem, priors)
     rhs, values = [], []
@@ -196,7 +192,6 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
            for p, v, sd, d in effects]
     out.sort(key=lambda e: -e.share)
     return ParameterRanges(float(rec.initial_speed_mps), meas, total, meas**2 / var if var > 0 else 1.0, tuple(out))
-
 
 
 @dataclass(frozen=True)

@@ -41,9 +41,10 @@ INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Ste
 
 
 def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray, channels: dict,
-                     speed_mps: float = math.nan) -> list[str]:
+                     speed_mps: float = math.nan, scale: np.ndarray | None = None) -> list[str]:
     """What went wrong, in physics words and honestly: how IPOPT stopped, how well its last iterate
-    fits the evidence, and a shooting gap only where one is open."""
+    fits the evidence, and a shooting gap only where one is open (``gaps`` in units of the state
+    scales, the first ``len(STATES)`` of ``scale``)."""
     last = stages[-1]
     status, n, eps = last["status"], last["iterations"], last["smoothing"]
     r = np.concatenate([[c["rms_sigma"] ** 2 * c["n"]] for c in channels.values()] or [np.zeros(1)])
@@ -64,7 +65,7 @@ def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray
         if scaled[i, k] > GAP_REPORTED:
             name = STATES.fields[i]
             t = tx.node_times[k + 1]
-            sx = tx.last_scale[:len(STATES)][i] if hasattr(tx, "last_scale") else 1.0
+            sx = scale[i] if scale is not None else 1.0
             cause = ("the inputs cannot join the pieces" if status in INFEASIBLE
                      else "the solver stopped before the pieces joined")
             msgs.append(f"shooting gap at t = {t:.2f} s in {name}: {gaps[i, k] * sx:.3g} (the motion is not "

@@ -161,9 +161,8 @@ def reconstruct(problem: Problem, *, compile: bool = True, verbose: bool = False
     stages = [st for a in attempts if a is not chosen for st in a[0]] + chosen[0]
     _, w, params, scale, lbw, ubw, lam_g = chosen
     solve_s = time.perf_counter() - t0
-    tx.last_scale = scale
-    rec = _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s)
-    rec.multipliers, rec.scale = np.asarray(lam_g).ravel(), scale
+    rec = _assemble(problem, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s,
+                    np.asarray(lam_g).ravel())
     if rec.success and rec.covariance is not None and problem.reconstruction.priors:
         from .parametric import parameter_ranges
 
@@ -205,7 +204,8 @@ def _homotopy(tx: Transcription, problem: Problem, guess: dict[str, np.ndarray],
 
 
 def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,
-              lbw: np.ndarray, ubw: np.ndarray, stages: list[dict], build_s: float, solve_s: float) -> Reconstruction:
+              lbw: np.ndarray, ubw: np.ndarray, stages: list[dict], build_s: float, solve_s: float,
+              multipliers: np.ndarray) -> Reconstruction:
     rec = problem.reconstruction
     ws = w / scale
     X, C, th, tau = (np.asarray(ca.evalf(v)) for v in tx.split(ca.DM(w)))
@@ -232,9 +232,9 @@ def _assemble(problem: Problem, tx: Transcription, w: np.ndarray, params: np.nda
     replay = simulate(replay_problem) if np.all(np.isfinite(w)) else None
     channels = channel_report(problem, tx, r_ev)
     cov_info = covariance(tx, ws, params, scale, w, lbw, ubw) if ok else None
-    messages = [] if ok else failure_messages(problem, tx, stages, gaps, channels, speed0)
+    messages = [] if ok else failure_messages(problem, tx, stages, gaps, channels, speed0, scale)
     return Reconstruction(problem=problem, transcription=tx, w=w, X=X, C=C, theta=th.ravel(), tau=tau.ravel(),
                           substates=S, gaps=gaps, stages=stages, success=ok, build_time_s=build_s,
                           solve_time_s=solve_s, channels=channels, regularization=float(np.sum(r_reg**2)),
                           replay=replay, replay_problem=replay_problem, covariance=cov_info, messages=messages,
-                          initial_speed_mps=speed0)
+                          initial_speed_mps=speed0, multipliers=multipliers, scale=scale)

@@ -36,7 +36,8 @@ class CovarianceInfo:
 
 @dataclass
 class KKT:
-    """The linearised estimator at a solution: ``K = [[J^T J, G^T], [G, 0]]`` over the equality
+    """The linearised estimator at a solution: ``K = [[H, G^T], [G, 0]]`` (``H = J^T J`` unless an
+    exact Hessian is given) over the equality
     constraints, the active inequalities and the decision variables held at a bound (``rows`` of the
     constraint vector, ``active`` decision indices), with a solver for it."""
 
@@ -78,6 +79,18 @@ def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
     return KKT(J, K, rows, active, len(ws), n_eq, lin)
 
 
+def initial_speed_gradient(w: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """The gradient of the initial speed ``sqrt(u0^2 + v0^2)`` with respect to the scaled decision
+    vector (``w`` unscaled, ``scale`` its scales): nonzero at node 0's ``u`` and ``v`` only."""
+    from .transcription import IX
+
+    iu, iv = IX["u_mps"], IX["v_mps"]
+    spd = max(float(np.hypot(w[iu], w[iv])), 1e-9)
+    g = np.zeros(len(w))
+    g[iu], g[iv] = w[iu] / spd * scale[iu], w[iv] / spd * scale[iv]
+    return g
+
+
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
                ubw: np.ndarray) -> CovarianceInfo | None:
     """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``); None if
@@ -108,14 +121,13 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     sd = np.sqrt(var)
     if not np.all(np.isfinite(sd)):
         return None
-    # initial speed: gradient of sqrt(u^2 + v^2) at node 0
     iu, iv = IX["u_mps"], IX["v_mps"]
-    u0, v0 = w[iu], w[iv]
-    spd = max(np.hypot(u0, v0), 1e-9)
-    g = np.array([u0 / spd * scale[iu], v0 / spd * scale[iv]])
     cuv = cov_scaled[np.ix_([iu, iv], [iu, iv])]  # columns 0..NX-1 are the initial state
+    g = initial_speed_gradient(w, scale)[[iu, iv]]
     speed_sd = float(np.sqrt(max(g @ cuv @ g, 0.0)))
-    gb = np.array([-v0 / spd**2 * scale[iu], u0 / spd**2 * scale[iv]])  # d atan2(v, u)
+    u0, v0 = w[iu], w[iv]
+    spd2 = max(u0 * u0 + v0 * v0, 1e-18)
+    gb = np.array([-v0 / spd2 * scale[iu], u0 / spd2 * scale[iv]])  # d atan2(v, u)
     slip_sd = float(np.sqrt(max(gb @ cuv @ gb, 0.0)))
     nw = n - tx.n_x  # controls, theta, tau
     nc = len(tx.profiles)
