@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import InputError
 from .paths import ParameterPath
+from .units import shown
 
 DISTRIBUTIONS = ("uniform", "normal", "truncnormal", "triangular")
 """Distribution names of the text form (``linspace`` makes a grid)."""
@@ -175,3 +176,12 @@ def parse_spec(spec: Any, path: ParameterPath, where: str | None = None) -> Dist
         return values
     raise InputError(f"{where} = {spec!r}: expected a list of values (a grid), a distribution such as "
                      f"'uniform(0.6, 0.9)' or an edsvs_opt.Distribution", field=path.path)
+
+
+def parse_distribution(spec: Any, path: ParameterPath, where: str) -> Distribution:
+    """:func:`parse_spec` for a prior: a distribution (SI), never a grid (``where`` names it in errors)."""
+    dist = parse_spec(spec, path, where)
+    if not isinstance(dist, Distribution):
+        raise InputError(f"{where} = {shown(spec)}: expected a distribution (uniform, normal, truncnormal or triangular), "
+                         f"not a grid of values", field=where)
+    return dist

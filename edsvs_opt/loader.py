@@ -341,7 +341,7 @@ def _driver(sec: Section, vehicle: Vehicle) -> DriverInputs:
 
 def _priors(sec: Section) -> tuple:
     """``[uncertainty]``: parameter paths (quoted dotted keys or nested tables) to distributions."""
-    from .distributions import Distribution, parse_spec
+    from .distributions import parse_distribution
     from .paths import parameter_path
 
     flat, todo = [], [(k, k, v) for k, v in sec.data.items()]
@@ -356,11 +356,7 @@ def _priors(sec: Section) -> tuple:
         sec.used.add(top)
         field = f"uncertainty.{k}"
         path = parameter_path(k, field=field)
-        dist = parse_spec(v, path, field)
-        if not isinstance(dist, Distribution):
-            raise InputError(f"{field} = {shown(v)}: expected a distribution (uniform, normal, truncnormal or "
-                             f"triangular), not a grid of values", field=field)
-        out.append((path.path, dist))
+        out.append((path.path, parse_distribution(v, path, field)))
     if not out:
         raise InputError("[uncertainty]: expected at least one parameter path = distribution", field="uncertainty")
     sec.done()

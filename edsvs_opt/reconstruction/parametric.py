@@ -25,7 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..distributions import Distribution, parse_spec
+from ..distributions import Distribution, parse_distribution
 from ..errors import InputError
 from ..paths import parameter_path
 from .transcription import IX
@@ -123,11 +123,7 @@ def _resolved(problem: Any, priors: Mapping[str, Any]) -> list[tuple[Any, Distri
                 path.path.startswith("initial.") and f"initial_{path.path.split('.')[-1]}" in unknowns):
             raise InputError(f"priors[{key!r}]: {path.path} is an unknown of this reconstruction, estimated "
                              f"from the evidence; a prior applies to a fixed parameter", field="priors")
-        dist = parse_spec(spec, path, f"priors[{key!r}]")
-        if not isinstance(dist, Distribution):
-            raise InputError(f"priors[{key!r}] = {spec!r}: expected a distribution (uniform, normal, truncnormal, "
-                             f"triangular), not a grid", field="priors")
-        out.append((path, dist))
+        out.append((path, parse_distribution(spec, path, f"priors[{key!r}]")))
     return out
 
 
