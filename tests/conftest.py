@@ -17,3 +17,10 @@ def real_reconstruction() -> edsvs_opt.Reconstruction:
     rec = edsvs_opt.reconstruct(edsvs_opt.load_problem(ROOT / "problems" / "reconstruction" / "lane_change_video.toml"))
     assert rec.success, rec.messages
     return rec
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """An empty compile cache of the test's own (``$EDSVS_OPT_CACHE``)."""
+    monkeypatch.setenv("EDSVS_OPT_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"

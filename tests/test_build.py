@@ -17,11 +17,6 @@ def _make() -> list[ca.Function]:
     return [ca.Function("twice", [x], [2 * x])]
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("EDSVS_OPT_CACHE", str(tmp_path / "cache"))
-    return tmp_path / "cache"
-
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
 def test_compile_writes_one_library_and_nothing_else(cache):

@@ -31,11 +31,6 @@ def _make_other() -> list[ca.Function]:
     return [ca.Function("twice", [x], [3 * x])]
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("EDSVS_OPT_CACHE", str(tmp_path / "cache"))
-    return tmp_path / "cache"
-
 
 def _works(f: ca.Function) -> bool:
     return float(f([1.5, 2.0])[0]) == 3.0
