@@ -18,11 +18,19 @@ OUTCOMES: tuple[tuple[str, str, str], ...] = (
     ("max_lateral_accel_g", "peak lateral acceleration", "g"),
     ("termination_time_s", "end of run", "time"),
 )
-"""Outcome columns shown: (column, label, kind); 'deg' and 'g' columns are shown as they are."""
+"""Outcome columns shown: (column, label, kind); 'deg', 'g' and 'count' columns are shown as they are."""
+RECONSTRUCTION_OUTCOMES: tuple[tuple[str, str, str], ...] = (
+    ("initial_speed_mps", "reconstructed initial speed", "speed"),
+    ("half_width_mps", "95 % interval's half-width", "speed"),
+    ("replay_max_deviation_m", "exact replay's largest deviation", "length"),
+    ("iterations", "IPOPT iterations", "count"),
+    ("solve_time_s", "solve time", "time"),
+)
+"""The same for a sweep of reconstructions (``half_width_mps`` from the interval's bounds)."""
 
 
 def _scaled(values: np.ndarray, kind: str, system: str) -> tuple[np.ndarray, str]:
-    if kind in ("deg", "g"):
+    if kind in ("deg", "g", "count"):
         return values, kind
     return to_display(values, kind, system)
 
@@ -56,7 +64,11 @@ def plot_sweep(table: Any, *, units: str = "us", title: str | None = None) -> Fi
     """
     grid = list(table.attrs.get("grid", []))
     varied = list(table.attrs.get("varied", []))
-    shown = [o for o in OUTCOMES if o[0] in table.columns]
+    reconstruction = bool(table.attrs.get("reconstruction"))
+    if reconstruction:
+        table = table.assign(half_width_mps=0.5 * (table["initial_speed_hi95_mps"].astype(float)
+                                                   - table["initial_speed_lo95_mps"].astype(float)))
+    shown = [o for o in (RECONSTRUCTION_OUTCOMES if reconstruction else OUTCOMES) if o[0] in table.columns]
     fig = Figure(figsize=(13.0, 7.0), layout="constrained")
     axes = fig.subplots(2, 3).ravel()
     against = len(grid) == 1 and len(varied) == 1
@@ -66,6 +78,11 @@ def plot_sweep(table: Any, *, units: str = "us", title: str | None = None) -> Fi
             x, xlabel = _parameter_axis(table, varied[0], units)
             order = np.argsort(x)
             ax.plot(x[order], y[order], "o-", color="C0", ms=4)
+            if reconstruction and col == "initial_speed_mps":  # each sample's 95 % interval
+                lo, _ = _scaled(table["initial_speed_lo95_mps"].to_numpy(float), kind, units)
+                hi, _ = _scaled(table["initial_speed_hi95_mps"].to_numpy(float), kind, units)
+                ax.fill_between(x[order], lo[order], hi[order], color="C0", alpha=0.2, label="95 % interval")
+                ax.legend(loc="best", fontsize=8)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(f"{label} ({unit})")
         else:
@@ -82,5 +99,6 @@ def plot_sweep(table: Any, *, units: str = "us", title: str | None = None) -> Fi
         ax.set_visible(False)
     what = "against " + varied[0] if against else "2.5 %, median, 97.5 % marked"
     vary = ", ".join(f"{k} = {v}" for k, v in table.attrs.get("vary", {}).items())
-    fig.suptitle(title or f"{table.attrs.get('problem', 'sweep')}: {len(table)} runs ({vary}); {what}")
+    runs = "reconstructions" if reconstruction else "runs"
+    fig.suptitle(title or f"{table.attrs.get('problem', 'sweep')}: {len(table)} {runs} ({vary}); {what}")
     return fig

@@ -1,4 +1,5 @@
-"""``edsvs-opt sweep``: forward simulations over a grid or distributions of a problem's parameters.
+"""``edsvs-opt sweep``: forward simulations over a grid or distributions of a problem's parameters; with
+``--reconstruct``, the reconstruction of a case file for each sample of its fixed parameters.
 
 ``edsvs-opt sweep P.toml --vary 'surface.friction_factor=uniform(0.6, 0.9)' --samples 400 --seed 1
 --out DIR`` writes ``DIR/sweep.csv`` (one row per sample), ``DIR/sweep.png`` (histograms of the
@@ -56,6 +57,27 @@ def sweep_report(table: Any, units: str) -> str:
     return "\n".join(lines)
 
 
+def reconstruction_report(table: Any, units: str) -> str:
+    """Counts of the statuses and the spread of the reconstructed initial speeds, in display units."""
+    lines = [f"{table.attrs.get('problem', '')} - sweep of {len(table)} reconstructions"]
+    counts = table["status"].value_counts()
+    lines.append("  status           " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    solved = table[table["status"] == "solved"]
+    v = solved["initial_speed_mps"].to_numpy(float) if len(solved) else np.array([])
+    if len(v):
+        q = np.quantile(v, [0.025, 0.5, 0.975])
+        lines.append(f"  initial speed    median {display(q[1], 'speed', units, 2)} (95 % of samples: "
+                     f"{display(q[0], 'speed', units, 2)} to {display(q[2], 'speed', units, 2)})")
+        lo = solved["initial_speed_lo95_mps"].to_numpy(float)
+        hi = solved["initial_speed_hi95_mps"].to_numpy(float)
+        ok = np.isfinite(lo) & np.isfinite(hi)
+        if ok.any():
+            lines.append(f"  95 % intervals   from {display(float(lo[ok].min()), 'speed', units, 2)} to "
+                         f"{display(float(hi[ok].max()), 'speed', units, 2)} (median half-width "
+                         f"{display(float(np.median(hi[ok] - lo[ok])) / 2, 'speed', units, 2)})")
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     """The ``sweep`` subcommand."""
     from .loader import read_problem
@@ -63,9 +85,17 @@ def run(args: argparse.Namespace) -> int:
 
     vary = parse_vary(args.vary)
     problem, top = read_problem(args.problem)
-    if "reconstruction" in top.data:
+    has_case = "reconstruction" in top.data
+    if args.reconstruct:
+        if not has_case:
+            raise InputError(f"--reconstruct: {args.problem} has no [reconstruction] section; expected a "
+                             f"reconstruction case file", field="--reconstruct")
+        from .reconstruction.case import load_case
+
+        problem = load_case(args.problem)
+    elif has_case:
         print("note: a reconstruction problem: each sample runs its starting values forward ([initial] and the driver "
-              "tables), not a reconstruction")
+              "tables), not a reconstruction (add --reconstruct to reconstruct each sample)")
     table = sweep(problem, vary, samples=args.samples, seed=args.seed, workers=args.workers, out=args.out,
                   compile=not args.no_compile)
     written = [args.out / TABLE]
@@ -75,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
         written.append(args.out / "sweep.png")
         atomic_savefig(plot_sweep(table, units=problem.units), written[-1])
-    print(sweep_report(table, problem.units))
+    print(reconstruction_report(table, problem.units) if args.reconstruct else sweep_report(table, problem.units))
     print(f"  wrote            {', '.join(str(p) for p in written)}")
     return 0
 
@@ -91,6 +121,8 @@ def add_parser(sub: Any) -> None:
     sw.add_argument("--seed", type=int, help="random seed (the same seed gives the same samples)")
     sw.add_argument("--workers", type=int, help="worker processes (default: the machine's cores)")
     sw.add_argument("--out", type=Path, required=True, help="output directory")
+    sw.add_argument("--reconstruct", action="store_true",
+                    help="a reconstruction case file: reconstruct it for each sample of its fixed parameters")
     sw.add_argument("--no-plot", action="store_true", help="skip sweep.png")
     sw.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine, no C compiler")
     sw.set_defaults(run=run)

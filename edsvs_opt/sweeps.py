@@ -465,7 +465,7 @@ def sweep(problem: Problem, vary: Mapping[str, Any], samples: int | None = None,
     runs = pd.DataFrame([rows[i] for i in range(n)])
     table = pd.concat([table, runs], axis=1)
     table.attrs.update({"seed": seed, "vary": {k: str(v) for k, v in vary.items()}, "samples": samples,
-                        "problem": problem.name, "varied": plan.columns,
+                        "problem": problem.name, "varied": plan.columns, "reconstruction": case is not None,
                         "grid": [p.path for p, g in zip(plan.paths, plan.grid) if g]})
     if out is not None:
         write_table(table, Path(out) / TABLE)

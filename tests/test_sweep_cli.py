@@ -92,3 +92,27 @@ def test_the_installed_command_runs_a_sweep_on_its_default_pool(tmp_path):
     assert len(rows) == 4 and "vehicle.mass_kg" in rows[0]
     # a locked stop does not depend on the mass
     assert max(float(x["travel_distance_m"]) for x in rows) - min(float(x["travel_distance_m"]) for x in rows) < 1e-6
+
+
+def test_reconstruct_sweeps_a_case_file_reconstructing_each_sample(tmp_path, capsys):
+    """``--reconstruct``: each sample of the fixed parameters is a reconstruction, a row with its status
+    and the initial speed's interval; the report and the figure are the reconstructions'."""
+    case = ROOT / "problems" / "reconstruction" / "impact_edr.toml"
+    out = tmp_path / "rec"
+    code, text, err = run(["sweep", case, "--reconstruct", "--vary", "surface.friction_factor=[0.9, 1.1]",
+                           "--workers", 1, "--out", out], capsys)
+    assert code == 0, err
+    rows = _rows(out / "sweep.csv")
+    assert [float(r["surface.friction_factor"]) for r in rows] == [0.9, 1.1]
+    assert [r["status"] for r in rows] == ["solved", "solved"]
+    for r in rows:
+        assert float(r["initial_speed_lo95_mps"]) < float(r["initial_speed_mps"]) < float(r["initial_speed_hi95_mps"])
+    assert "sweep of 2 reconstructions" in text and "status           solved 2" in text and " mph" in text
+    assert (out / "sweep.png").stat().st_size > 10_000
+
+
+def test_reconstruct_needs_a_case_file(tmp_path, capsys):
+    code, _, err = run(["sweep", LOCKED, "--reconstruct", "--vary", "surface.friction_factor=[0.9, 1.1]",
+                        "--out", tmp_path / "x"], capsys)
+    assert code == 2 and "--reconstruct" in err and "no [reconstruction] section" in err
+    assert not (tmp_path / "x").exists()
