@@ -206,3 +206,38 @@ def test_layout_key_tells_an_antilock_vehicle_from_one_without(truth):
     tires = pr.vehicle.tires
     abs_tires = type(tires)(**{w: replace(tires[w], antilock=1.0) for w in ("lf", "rf", "lr", "rr")})
     assert layout_key(pr) != layout_key(pr.with_problem(vehicle=replace(pr.vehicle, tires=abs_tires)))
+
+
+def test_a_stage_that_fails_after_a_converged_one_is_solved_again_after_a_shorter_step(monkeypatch):
+    """The continuation's step is refined: when the last stage fails after the first converged, the
+    geometric-mean width is solved from the converged solution, then the last stage again."""
+    from edsvs_opt.reconstruction import solve as solve_mod
+
+    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    real = solve_mod.Transcription.solver
+    calls = []
+
+    class Failing:  # the real solve, reported as not converged
+        def __init__(self, s):
+            self.s = s
+
+        def __call__(self, **kw):
+            return self.s(**kw)
+
+        def stats(self):
+            return {**self.s.stats(), "success": False, "return_status": "Maximum_Iterations_Exceeded"}
+
+    def solver(self, print_level=0, max_iterations=None):
+        s = real(self, print_level, max_iterations)
+        if max_iterations is None:  # the last stage's solver: fails the first time
+            calls.append(1)
+            return Failing(s) if len(calls) == 1 else s
+        return s
+
+    monkeypatch.setattr(solve_mod.Transcription, "solver", solver)
+    rec = edsvs_opt.reconstruct(case)
+    eps = [st["smoothing"] for st in rec.stages]
+    assert eps == pytest.approx([0.05, 0.01, math.sqrt(0.05 * 0.01), 0.01])
+    assert [st["success"] for st in rec.stages] == [True, False, True, True] and rec.success
+    lo, hi = rec.initial_speed_ci95_mps
+    assert lo < 45.0 * 0.44704 < hi

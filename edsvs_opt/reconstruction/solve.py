@@ -27,6 +27,8 @@ _CACHE: dict[tuple[str, bool], Transcription] = {}
 WINDOW_MOVES = 2
 """Times a solve is repeated with its search windows (a mark's path times) moved to where the last
 solution put them, when it ended at a window's edge."""
+HOMOTOPY_REFINEMENTS = 2
+"""Stages a start may insert (see :func:`_homotopy`) where a smoothing stage fails after a converged one."""
 STATE_SCALE_FLOOR = {"x_m": 10.0, "y_m": 10.0, "psi_rad": 1.0, "u_mps": 5.0, "v_mps": 1.0, "r_radps": 0.5,
                      "s_m": 10.0}
 
@@ -213,14 +215,21 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
 def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
               on_stage: Callable[[dict], None] | None, start: int
               ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any]:
-    """The smoothing stages from one start (``start`` numbers it in the stage records)."""
+    """The smoothing stages from one start (``start`` numbers it in the stage records).
+
+    A stage that fails after a converged one is solved again from that one's solution, after a
+    stage at the geometric mean of the two widths (a shorter continuation step), at most
+    :data:`HOMOTOPY_REFINEMENTS` times per start."""
     rec = case.settings
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
     level = 5 if verbose else 0
-    for k, eps in enumerate(rec.smoothing):
+    schedule, good, refined = list(rec.smoothing), None, 0
+    k = 0
+    while k < len(schedule):
+        eps = schedule[k]
         # the stages before the last only warm-start it: they get the (lower) stage limit
-        last = k == len(rec.smoothing) - 1
+        last = k == len(schedule) - 1
         solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations))
         scale, params, lbw, ubw, w0 = _vectors(tx, case, eps, guess, C0)
         start_w = (w0 if w is None else w) / scale
@@ -238,8 +247,17 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
                        "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
         if on_stage is not None:
             on_stage(stages[-1])
-        if not all(np.isfinite(w)):
+        finite = bool(np.all(np.isfinite(w)))
+        if stages[-1]["success"] and finite:
+            good = (eps, w, lam_g, lam_x)
+        elif good is not None and refined < HOMOTOPY_REFINEMENTS:
+            refined += 1
+            schedule.insert(k, math.sqrt(good[0] * eps))  # then this stage again
+            w, lam_g, lam_x = good[1:]
+            continue
+        if not finite:
             break
+        k += 1
     return stages, w, params, scale, lbw, ubw, lam_g
 
 
