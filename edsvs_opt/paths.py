@@ -67,6 +67,9 @@ class ParameterPath:
     linear : bool
         The model's inputs (parameter vector, initial state, input table) are affine in the value,
         which :mod:`edsvs_opt.sensitivity` needs.
+    evidence : bool
+        A value the reconstruction's evidence assumes (a prior's path of
+        :mod:`edsvs_opt.reconstruction.evidence_priors`), not the problem's: :meth:`set` only checks it.
     """
 
     path: str
@@ -75,6 +78,7 @@ class ParameterPath:
     _get: Callable[[Problem], float]
     _set: Callable[[Problem, float], Problem]
     _shift: Callable[[Problem, float], Problem] | None = None
+    evidence: bool = False
 
     @property
     def column(self) -> str:

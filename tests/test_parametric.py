@@ -20,7 +20,7 @@ from edsvs_opt.controls import DriverInputs, Table
 from edsvs_opt.distributions import Distribution
 from edsvs_opt.errors import InputError
 from edsvs_opt.reconstruction import Case
-from edsvs_opt.reconstruction.evidence import Evidence, RestPosition
+from edsvs_opt.reconstruction.evidence import Evidence, RestPosition, Track
 from edsvs_opt.reconstruction.settings import ReconstructionSettings
 from edsvs_opt.paths import parameter_path
 from edsvs_opt.reconstruction.monte_carlo import monte_carlo_ranges
@@ -365,3 +365,73 @@ def test_a_worker_without_a_compile_cache_builds_its_own_nlp(skid, skid_serial, 
         mc = monte_carlo_ranges(rec, FRICTION, samples=8, seed=5, executor=client.get_executor())
     _same(mc, skid_serial)
     assert list(empty.glob("edsvs_*.so")), "the worker compiled its own libraries"
+
+
+# ------------------------------------------------------------------ priors on what the evidence assumes
+EDR_ONLY = ROOT / "problems" / "reconstruction" / "edr_record.toml"
+VIDEO = ROOT / "problems" / "reconstruction" / "lane_change_video.toml"
+
+
+@pytest.fixture(scope="module")
+def edr_only():
+    case = edsvs_opt.load_case(EDR_ONLY)
+    return case, edsvs_opt.reconstruct(case)
+
+
+def test_an_edr_speed_scale_moves_the_speed_as_re_solving_with_the_speeds_rescaled(edr_only):
+    """The recorder reads s times the true speed: linearised d v0 / d s against whole re-solves with the
+    speeds divided by 1 +- 0.005, and the Monte Carlo's hot re-solves on the same line."""
+    from edsvs_opt.reconstruction.evidence_priors import apply_prior, prior_path
+
+    case, rec = edr_only
+    v0 = rec.initial_speed_mps
+    (effect,) = parameter_ranges(rec, {"evidence.edr.speed_scale": "normal(1, 0.02)"}).effects
+    path = prior_path("evidence.edr.speed_scale")
+    v = [edsvs_opt.reconstruct(apply_prior(path, case, 1.0 + s * 0.005)).initial_speed_mps for s in (1.0, -1.0)]
+    assert effect.derivative == pytest.approx((v[0] - v[1]) / 0.01, rel=1e-3)
+    # speeds alone would give -v0; the unscaled yaw-rate, acceleration and steering channels hold it a little
+    assert -1.0 < effect.derivative / v0 < -0.9
+    mc = monte_carlo_ranges(rec, {"evidence.edr.speed_scale": "normal(1, 0.02)"}, 6, seed=1, workers=1)
+    s = mc.draws["evidence.edr.speed_scale"]
+    assert mc.converged == 6
+    # on the power law of that elasticity, v0 s^k (k = d v0 / d s / v0): the re-solves' curvature too
+    np.testing.assert_allclose(mc.speeds_mps, v0 * s ** (effect.derivative / v0), rtol=2e-4)
+
+
+def test_a_tracked_point_offset_moves_the_speed_as_re_solving_with_the_point_moved():
+    """The tracked point 2 cm ahead or behind the file's point: the linearised effect (observations
+    moved along the solution's heading) against whole reconstructions with the track's point moved."""
+    case = edsvs_opt.load_case(VIDEO)
+    rec = edsvs_opt.reconstruct(case)
+    (effect,) = parameter_ranges(rec, {"evidence.track.point_forward": "normal(0 m, 0.1 m)"}).effects
+    track = case.evidence.first(Track)
+    v = []
+    for s in (1.0, -1.0):
+        moved = replace(track, point_m=(track.point_m[0] + s * 0.02, track.point_m[1]))
+        terms = tuple(moved if t is track else t for t in case.evidence.terms)
+        v.append(edsvs_opt.reconstruct(replace(case, evidence=replace(case.evidence, terms=terms))).initial_speed_mps)
+    assert effect.derivative == pytest.approx((v[0] - v[1]) / 0.04, rel=0.02)
+    assert effect.unit == "m" and effect.sd == pytest.approx(0.1)
+
+
+def test_evidence_priors_in_a_case_file(tmp_path):
+    text = EDR_ONLY.read_text() + '\n[uncertainty]\n"evidence.edr.speed_scale" = "normal(1, 0.01)"\n'
+    (tmp_path / "p.toml").write_text(text)
+    for f in EDR_ONLY.parent.glob("edr_record_*.csv"):
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    case = edsvs_opt.load_case(tmp_path / "p.toml")
+    (path, dist), = case.settings.priors
+    assert path == "evidence.edr.speed_scale" and dist.args == pytest.approx((1.0, 0.01))
+
+
+def test_bad_evidence_priors_are_clear_errors(edr_only, braking):
+    _, rec = edr_only
+    with pytest.raises(InputError, match="unknown evidence path 'evidence.edr.speed_scal'; did you mean "
+                                         "'evidence.edr.speed_scale'"):
+        parameter_ranges(rec, {"evidence.edr.speed_scal": "normal(1, 0.01)"})
+    with pytest.raises(InputError, match="evidence.track.point_forward: the evidence has no track"):
+        parameter_ranges(rec, {"evidence.track.point_forward": "normal(0 m, 0.1 m)"})
+    with pytest.raises(InputError, match="expected a scale factor > 0"):
+        monte_carlo_ranges(rec, {"evidence.edr.speed_scale": "normal(0.1, 1)"}, 50, seed=1, workers=1)
+    with pytest.raises(InputError, match=r"or an evidence path: evidence.edr.speed_scale"):
+        parameter_ranges(braking[1], {"nothing.at_all": "normal(1, 0.01)"})

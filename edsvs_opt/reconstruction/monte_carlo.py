@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..paths import parameter_path
+from .evidence_priors import apply_prior, prior_path, track_headings
 from .case import Case
 from .context import IX
 from .parametric import _check, _resolved
@@ -82,6 +82,9 @@ class ReSolveTask:
     bound_multipliers : ndarray, optional
         IPOPT's bound multipliers at the nominal solution: with them every draw starts hot
         (:data:`HOT_START`); without them, from the nominal point at the settings' barrier.
+    headings : ndarray, optional
+        The nominal solution's heading at the track's times (rad), for a prior on the tracked point
+        (:mod:`.evidence_priors`).
     """
 
     case: Case
@@ -91,6 +94,7 @@ class ReSolveTask:
     multipliers: np.ndarray
     compile: bool = True
     bound_multipliers: np.ndarray | None = None
+    headings: np.ndarray | None = None
 
 
 HOT_START = {"mu_init": 1e-8, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
@@ -145,14 +149,14 @@ def _resolve(tx: Any, task: ReSolveTask, indices: Sequence[int], values: np.ndar
     else:
         solver = hot_solver(tx)
         start["lam_x0"] = task.bound_multipliers
-    paths = [parameter_path(p, field="priors") for p in task.paths]
+    paths = [prior_path(p, field="priors") for p in task.paths]
     iu, iv = IX["u_mps"], IX["v_mps"]
     out = []
     for i, row in zip(indices, values):
-        pr = case.problem
+        drawn = case
         for path, v in zip(paths, row):
-            pr = path.set(pr, float(v))
-        sol = solver(p=parameter_vector(tx, replace(case, problem=pr), eps, scale), lbx=lbw, ubx=ubw, lbg=lbg,
+            drawn = apply_prior(path, drawn, float(v), task.headings)
+        sol = solver(p=parameter_vector(tx, drawn, eps, scale), lbx=lbw, ubx=ubw, lbg=lbg,
                      ubg=ubg, **start)
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel() * scale
@@ -254,7 +258,8 @@ def monte_carlo_ranges(rec: Any, priors: Mapping[str, Any], samples: int = 200, 
     if hot is None:  # re-solves from the nominal point and constraint multipliers, at the settings' barrier
         hot = (np.asarray(rec.w / rec.scale, dtype=float), np.asarray(rec.multipliers, dtype=float).ravel(), None)
     task = ReSolveTask(replace(case, problem=replace(case.problem, path=None)), tuple(p.path for p, _ in resolved),
-                       hot[0], np.asarray(rec.scale, dtype=float), hot[1], bool(tx.compile), hot[2])
+                       hot[0], np.asarray(rec.scale, dtype=float), hot[1], bool(tx.compile), hot[2],
+                       track_headings(rec))
     ok = np.zeros(samples, dtype=bool)
     speeds = np.full(samples, math.nan)
     iterations = np.zeros(samples, dtype=int)

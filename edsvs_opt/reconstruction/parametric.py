@@ -27,7 +27,7 @@ import numpy as np
 
 from ..distributions import Distribution, parse_distribution
 from ..errors import InputError
-from ..paths import parameter_path
+from .evidence_priors import apply_prior, check_applies, prior_path, track_headings
 from .uncertainty import Z95, initial_speed_gradient, kkt
 
 RELATIVE_STEP = 1e-4
@@ -117,7 +117,8 @@ def _resolved(problem: Any, priors: Mapping[str, Any]) -> list[tuple[Any, Distri
     unknowns = set(problem.settings.unknowns)
     out = []
     for key, spec in priors.items():
-        path = parameter_path(key, field="priors")
+        path = prior_path(key, field="priors")
+        check_applies(path, problem, f"priors[{key!r}]")
         if path.path.split(".")[-1] in {"friction_factor"} and "friction_factor" in unknowns or (
                 path.path.startswith("initial.") and f"initial_{path.path.split('.')[-1]}" in unknowns):
             raise InputError(f"priors[{key!r}]: {path.path} is an unknown of this reconstruction, estimated "
@@ -161,6 +162,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     grad = initial_speed_gradient(rec.w, scale)
 
     resolved = _resolved(problem, priors)
+    headings = track_headings(rec)
     rhs, values = [], []
     for path, _ in resolved:
         value = path.get(problem.problem)
@@ -168,7 +170,9 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
         # d/dp of the Lagrangian's gradient J^T r + G^T lam (scaled w) and of the constraints
         grad_pm, g_pm = [], []
         for sgn in (1.0, -1.0):
-            pv = parameter_vector(tx, replace(problem, problem=path.shift(problem.problem, sgn * h)), eps, scale)
+            moved = apply_prior(path, problem, value + sgn * h, headings) if path.evidence else \
+                replace(problem, problem=path.shift(problem.problem, sgn * h))
+            pv = parameter_vector(tx, moved, eps, scale)
             J, G, g = tx.f_jac(ws, pv)
             r = tx.f_res(ws, pv)[2]
             grad_pm.append(np.asarray(ca.mtimes(J.T, r) + ca.mtimes(G.T, ca.DM(lam))).ravel())

@@ -298,7 +298,7 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
 def parse_priors(sec: Section) -> tuple:
     """``[uncertainty]``: parameter paths (quoted dotted keys or nested tables) to distributions."""
     from ..distributions import parse_distribution
-    from ..paths import parameter_path
+    from .evidence_priors import prior_path
 
     flat, todo = [], [(k, k, v) for k, v in sec.data.items()]
     while todo:
@@ -311,7 +311,7 @@ def parse_priors(sec: Section) -> tuple:
     for top, k, v in flat:
         sec.used.add(top)
         field = f"uncertainty.{k}"
-        path = parameter_path(k, field=field)
+        path = prior_path(k, field=field)
         out.append((path.path, parse_distribution(v, path, field)))
     if not out:
         raise InputError("[uncertainty]: expected at least one parameter path = distribution", field="uncertainty")
