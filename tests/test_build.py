@@ -78,3 +78,27 @@ def test_cache_key_covers_every_module_the_generated_code_comes_from():
                 if target is not None and target.exists():
                     todo.append(target.relative_to(root).as_posix())
     assert seen - set(build_module.MODEL_SOURCES) <= {"errors.py", "cache.py"}, sorted(seen)
+
+
+def test_target_flags_name_the_processor_and_keep_ieee_arithmetic():
+    flags = build_module.target_flags("gcc") if shutil.which("gcc") else ()
+    if flags:
+        assert flags[0].startswith("-march=") and flags[0] != "-march=native" and "-ffp-contract=off" in flags
+    a = build_module._library_name("t", "gcc", ("-O2", "-march=skylake", "-ffp-contract=off"))
+    b = build_module._library_name("t", "gcc", ("-O2", "-march=znver3", "-ffp-contract=off"))
+    assert a != b  # another processor's library is another file
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+def test_compiled_code_rounds_as_the_virtual_machine(cache):
+    """x0 x1 + x2 with x0 x1 = 1 - 2^-60 (rounded to 1): a fused multiply-add would give -2^-60, the
+    separate operations (CasADi's VM, a generic build) exactly 0."""
+    x = ca.SX.sym("x", 3)
+
+    def make() -> list[ca.Function]:
+        return [ca.Function("fma_probe", [x], [x[0] * x[1] + x[2]])]
+
+    (f,), lib = compiled("unit_fma_probe", ["fma_probe"], make)
+    v = [1.0 + 2.0**-30, 1.0 - 2.0**-30, -1.0]
+    assert lib is not None
+    assert float(f(v)) == float(make()[0](v)) == 0.0
