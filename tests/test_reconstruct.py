@@ -208,36 +208,59 @@ def test_layout_key_tells_an_antilock_vehicle_from_one_without(truth):
     assert layout_key(pr) != layout_key(pr.with_problem(vehicle=replace(pr.vehicle, tires=abs_tires)))
 
 
-def test_a_stage_that_fails_after_a_converged_one_is_solved_again_after_a_shorter_step(monkeypatch):
-    """The continuation's step is refined: when the last stage fails after the first converged, the
-    geometric-mean width is solved from the converged solution, then the last stage again."""
+class _Failing:
+    """An IPOPT solver whose solve is real but reported as not converged."""
+
+    def __init__(self, s):
+        self.s = s
+
+    def __call__(self, **kw):
+        return self.s(**kw)
+
+    def stats(self):
+        return {**self.s.stats(), "success": False, "return_status": "Maximum_Iterations_Exceeded"}
+
+
+def _last_stage_fails(monkeypatch, times: int) -> None:
+    """The last smoothing stage's solver fails its first ``times`` solves."""
     from edsvs_opt.reconstruction import solve as solve_mod
 
-    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
-    real = solve_mod.Transcription.solver
-    calls = []
-
-    class Failing:  # the real solve, reported as not converged
-        def __init__(self, s):
-            self.s = s
-
-        def __call__(self, **kw):
-            return self.s(**kw)
-
-        def stats(self):
-            return {**self.s.stats(), "success": False, "return_status": "Maximum_Iterations_Exceeded"}
+    real, calls = solve_mod.Transcription.solver, []
 
     def solver(self, print_level=0, max_iterations=None):
         s = real(self, print_level, max_iterations)
-        if max_iterations is None:  # the last stage's solver: fails the first time
+        if max_iterations is None:  # the last stage's solver
             calls.append(1)
-            return Failing(s) if len(calls) == 1 else s
+            return _Failing(s) if len(calls) <= times else s
         return s
 
     monkeypatch.setattr(solve_mod.Transcription, "solver", solver)
+
+
+def test_a_stage_that_fails_after_a_converged_one_is_solved_again_after_a_shorter_step(monkeypatch):
+    """The continuation's step is refined: when the last stage fails after the first converged, the
+    geometric-mean width is solved from the converged solution, then the last stage again."""
+    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    _last_stage_fails(monkeypatch, 1)
     rec = edsvs_opt.reconstruct(case)
     eps = [st["smoothing"] for st in rec.stages]
-    assert eps == pytest.approx([0.05, 0.01, math.sqrt(0.05 * 0.01), 0.01])
-    assert [st["success"] for st in rec.stages] == [True, False, True, True] and rec.success
+    sm = case.settings.smoothing
+    assert eps == pytest.approx([*sm, math.sqrt(sm[-2] * sm[-1]), sm[-1]])
+    assert [st["success"] for st in rec.stages] == [True] * (len(sm) - 1) + [False, True, True] and rec.success
     lo, hi = rec.initial_speed_ci95_mps
     assert lo < 45.0 * 0.44704 < hi
+
+
+def test_where_no_start_converges_every_start_is_solved_again_on_a_finer_homotopy(monkeypatch):
+    from edsvs_opt.reconstruction.solve import finer
+
+    assert finer((0.05, 0.01)) == pytest.approx((0.05, math.sqrt(0.05 * 0.01), 0.01))
+    assert finer((0.1,)) == (0.1,)
+    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    sm = case.settings.smoothing
+    assert len(sm) == 2
+    _last_stage_fails(monkeypatch, 2)  # the settings' homotopy fails, refined or not
+    rec = edsvs_opt.reconstruct(case)
+    mid = math.sqrt(sm[0] * sm[1])
+    assert [st["smoothing"] for st in rec.stages] == pytest.approx([sm[0], sm[1], mid, sm[1], sm[0], mid, sm[1]])
+    assert [st["success"] for st in rec.stages] == [True, False, True, False, True, True, True] and rec.success

@@ -27,7 +27,7 @@ _CACHE: dict[tuple[str, bool], Transcription] = {}
 WINDOW_MOVES = 2
 """Times a solve is repeated with its search windows (a mark's path times) moved to where the last
 solution put them, when it ended at a window's edge."""
-HOMOTOPY_REFINEMENTS = 2
+HOMOTOPY_REFINEMENTS = 1
 """Stages a start may insert (see :func:`_homotopy`) where a smoothing stage fails after a converged one."""
 STATE_SCALE_FLOOR = {"x_m": 10.0, "y_m": 10.0, "psi_rad": 1.0, "u_mps": 5.0, "v_mps": 1.0, "r_radps": 0.5,
                      "s_m": 10.0}
@@ -146,7 +146,9 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     ``case.settings.smoothing``; solved by IPOPT on the exact Hessian (or Gauss-Newton, by
     ``reconstruction.hessian``). Where the evidence shows loss of control, a second start (a simulated
     hypothesis or the track's guess, see :func:`~.guess.hypothesis_starts`) is solved when the first
-    does not converge. The solution is replayed through the exact model and the mismatch reported.
+    does not converge, and where no start converges, every start again on a finer homotopy
+    (:func:`finer`: a stage at the geometric mean between each two). The solution is replayed
+    through the exact model and the mismatch reported.
 
     Parameters
     ----------
@@ -185,8 +187,13 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         build_s += 0.0 if cached else time.perf_counter() - t_build
         t0 += 0.0 if cached else time.perf_counter() - t_build
         attempts = []
-        for start, (guess, C0) in enumerate(starts):
-            attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start))
+        sm = tuple(case.settings.smoothing)
+        # every start on the settings' homotopy; where none converges, every start on a finer one
+        for schedule in [sm] + ([finer(sm)] if not moved and finer(sm) != sm else []):
+            for start, (guess, C0) in enumerate(starts):
+                attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule))
+                if attempts[-1][0][-1]["success"]:
+                    break
             if attempts[-1][0][-1]["success"]:
                 break
         # the converged attempt, else the one that fits best; its stages are the last of the record
@@ -212,10 +219,19 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     return rec
 
 
+def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
+    """The homotopy with a stage at the geometric mean between each two of ``smoothing``'s."""
+    out = [smoothing[0]]
+    for e in smoothing[1:]:
+        out += [math.sqrt(out[-1] * e), e]
+    return tuple(out)
+
+
 def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
-              on_stage: Callable[[dict], None] | None, start: int
+              on_stage: Callable[[dict], None] | None, start: int, schedule: tuple[float, ...] | None = None
               ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any]:
-    """The smoothing stages from one start (``start`` numbers it in the stage records).
+    """The smoothing stages of ``schedule`` (default the settings') from one start (``start`` numbers it
+    in the stage records).
 
     A stage that fails after a converged one is solved again from that one's solution, after a
     stage at the geometric mean of the two widths (a shorter continuation step), at most
@@ -224,7 +240,7 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
     level = 5 if verbose else 0
-    schedule, good, refined = list(rec.smoothing), None, 0
+    schedule, good, refined = list(schedule or rec.smoothing), None, 0
     k = 0
     while k < len(schedule):
         eps = schedule[k]
