@@ -143,3 +143,10 @@ def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
     assert marks == {"mark_1": "lf", "mark_2": "rr"}
     assert rec.summary()["marks"]["mark_2"]["wheel"] == "rr"
     assert rec.replay_max_deviation_m() < 0.25
+    # the speed where each mark begins (t = 0 here: the initial speed), with its own interval
+    for label in ("mark_1", "mark_2"):
+        m = rec.summary()["marks"][label]
+        a, b = m["speed_at_start_ci95_mps"]
+        assert a < m["speed_at_start_mps"] < b and a <= v <= b
+        assert m["speed_at_start_mps"] == pytest.approx(rec.initial_speed_mps, abs=0.05)
+        assert b - a == pytest.approx(hi - lo, rel=0.2)

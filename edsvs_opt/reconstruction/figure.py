@@ -32,6 +32,7 @@ from ..plot import (OUTLINE_COLOR, _draw_outlines, _nice_interval, draw_tire_mar
 from ..units import DISPLAY
 from .context import NUMPY
 from .evidence import TireMark, Track, body_point
+from .uncertainty import Z95
 
 FIT_GID = "fitted_path"
 """``gid`` of the fitted (shooting) path line in the path panel."""
@@ -46,7 +47,6 @@ BAND_GID = "control_band"
 NOT_PINNED_GID = "not_pinned_note"
 """``gid`` of the path panel's note of what the evidence does not pin."""
 
-Z95 = 1.959963984540054
 FIT_COLOR, REPLAY_COLOR, OBS_COLOR, REST_COLOR, EDR_COLOR = "C3", "#2b5d8a", "0.1", "#d95f02", "#1f78b4"
 COLORS = {"fit": FIT_COLOR, "replay": REPLAY_COLOR, "obs": OBS_COLOR, "rest": REST_COLOR, "edr": EDR_COLOR,
           "mark": "#6a3d9a", "impact": "#e31a1c"}

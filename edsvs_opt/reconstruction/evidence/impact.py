@@ -20,6 +20,7 @@ import numpy as np
 from ...errors import InputError
 from ...schema import Section, pair, sigma_value
 from ...units import shown, to_si
+from ..uncertainty import Z95
 from .base import Decision, Observation, Term, body_point, check_sigma
 
 TIME = "impact_time"
@@ -142,8 +143,7 @@ class Impact(Term):
                 key = name.removeprefix("impact_")
                 unit = {"speed": "mps", "heading": "rad", "yaw_rate": "radps"}[key]
                 out[f"{key}_{unit}"] = value
-                out[f"{key}_ci95_{unit}"] = None if sd is None else [value - 1.959963984540054 * sd,
-                                                                      value + 1.959963984540054 * sd]
+                out[f"{key}_ci95_{unit}"] = None if sd is None else [value - Z95 * sd, value + Z95 * sd]
         return out
 
     def draw(self, ax: Any, scene: Any) -> list:

@@ -30,8 +30,8 @@ from ...errors import InputError
 from ...layout import WHEELS
 from ...schema import CsvTable, Section, made, sigma_value
 from ...units import shown
+from ..uncertainty import Z95
 from .base import Decision, Observation, Term, body_point, check_sigma, column_array
-
 WHEEL_CHOICES = {**{w: (w,) for w in WHEELS}, "any front": ("lf", "rf"), "any rear": ("lr", "rr"),
                  "unknown": WHEELS}
 """``wheel`` values and the wheels each allows."""
@@ -180,6 +180,13 @@ class TireMark(Term):
                           self._offset())
         return {f"{self.label}_x": x, f"{self.label}_y": y}
 
+    def derived(self, ctx: Any) -> dict[str, tuple[Any, str]]:
+        """The speed where the mark begins (at the first survey point's path time), with its interval:
+        what a mark pins down where the braking before it is not known."""
+        t0 = ctx.m.vertcat(ctx.decision(self._times()[0]))
+        w = [self.windows[0]] if self.windows is not None else None
+        return {f"{self.label}_start_speed": (ctx.value_at("speed_mps", t0, smooth=True, windows=w), "speed")}
+
     def deviation(self, ctx: Any) -> np.ndarray:
         """Distance from each survey point to the wheel's path (nearest point of the run)."""
         return self._nearest(self._offset(), ctx)[1]
@@ -197,6 +204,10 @@ class TireMark(Term):
         out = {"wheel": self.chosen_wheel, "kind": self.mark_kind, "points": self.n, "start_time_s": t0,
                "end_time_s": t1, "speed_at_start_mps": float(fit.value("speed_mps", np.array([t0]))[0]),
                "rms_distance_m": float(np.sqrt(np.mean(d**2)))}
+        value, sd = (derived or {}).get(f"{self.label}_start_speed", (None, None))
+        if value is not None:
+            out["speed_at_start_mps"] = value
+            out["speed_at_start_ci95_mps"] = None if sd is None else [value - Z95 * sd, value + Z95 * sd]
         if self.mark_kind == "yaw" and self.n >= 3:
             from ...critical_speed import yaw_mark_estimate
 
