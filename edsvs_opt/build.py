@@ -117,10 +117,11 @@ def source_hash() -> str:
 @lru_cache(maxsize=None)
 def target_flags(cc: str) -> tuple[str, ...]:
     """Code for this machine's processor, named (``-march=rocketlake``, as gcc resolves ``native``), with
-    ``-ffp-contract=off``: no fused multiply-adds, so the results are bit for bit those of a generic
-    build (the processor's wider instructions only); empty where the compiler cannot say. The name is
-    part of the library's cache key: a cache shared by different processors never loads another's code.
-    Measured on the interval Hessian at -O1: 0.87 against 1.31 ms per call, the same numbers.
+    ``-ffp-contract=off``: no fused multiply-adds, so every operation rounds as in a generic build;
+    empty where the compiler cannot say. The name is part of the library's cache key: a cache shared
+    by different processors never loads another's code. Measured: the interval Hessian at -O1 0.87
+    against 1.31 ms a call (the same numbers); a 5.6 s spin simulated at 1 ms differs from the generic
+    build's by 2e-14 m (the instruction selection, not the arithmetic: no FMA).
     """
     import subprocess
 
