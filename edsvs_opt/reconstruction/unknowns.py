@@ -70,7 +70,7 @@ def profiles(case: Any) -> tuple[Profile, ...]:
             mode = modes.pop()
             if mode == "lockup":
                 lo, hi = _bounds(case, kind, (0.0, 1.0))
-                unit, rate = "1", float(rates.get(kind, 5.0))
+                unit, rate = "1", float(rates.get(kind, 10.0))
             else:
                 lo, hi = _bounds(case, kind, (0.0, weight if kind == "brake" else 0.5 * weight))
                 unit, rate = "N", float(rates.get(kind, 2.0 * weight))
