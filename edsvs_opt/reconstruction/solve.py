@@ -188,8 +188,9 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         t0 += 0.0 if cached else time.perf_counter() - t_build
         attempts = []
         sm = tuple(case.settings.smoothing)
+        fine = finer(sm)
         # every start on the settings' homotopy; where none converges, every start on a finer one
-        for schedule in [sm] + ([finer(sm)] if not moved and finer(sm) != sm else []):
+        for schedule in [sm] + ([fine] if not moved and fine != sm else []):
             for start, (guess, C0) in enumerate(starts):
                 attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule))
                 if attempts[-1][0][-1]["success"]:
