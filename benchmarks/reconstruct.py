@@ -20,20 +20,28 @@ shrinks with the interval). Measured in one process:
   constraint Jacobian ``jac_g`` (the compiled interval Jacobians) against the other NLP functions,
   IPOPT itself (linear solves, line search) and the Python work between stages.
 
+* with ``--examples``: every example case of ``problems/reconstruction/`` reconstructed by a fresh
+  interpreter with a new empty compile cache, as a first run on a fresh machine:
+  ``cold_wall_s_<case>`` from the interpreter's start to the result (import, load, build, solve),
+  ``cold_build_s_<case>`` its build (symbolic Functions, C code, compile, NLP), and ``cold_wall_max_s``
+  the largest, against ``target_cold_wall_s`` (20 s).
+
 It prints human-readable lines, then as its LAST line ``key=value`` pairs separated by spaces
 (``nan`` for what was not measured). It never asserts a speed. A layout whose first call takes longer
 than ``--budget-s`` (default 180 s) gets no second solve and larger layouts are skipped; a failed or
 raising solve is reported, not fatal. ``--quick`` runs 40 and 80 intervals only (for a smoke test).
 
-Run from anywhere: ``python benchmarks/reconstruct.py [--quick] [--keep-cache] [--budget-s S]``.
+Run from anywhere: ``python benchmarks/reconstruct.py [--quick] [--keep-cache] [--budget-s S] [--examples]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -59,6 +67,41 @@ REFERENCE_INTERVALS = 80
 FULL_INTERVALS = (40, 80, 160, 320, 640)
 QUICK_INTERVALS = (40, 80)
 TARGET_SOLVE_S_80 = 0.5
+TARGET_COLD_WALL_S = 20.0
+EXAMPLES = ROOT / "problems" / "reconstruction"
+
+_COLD_CHILD = """
+import json, sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, sys.argv[1])
+import edsvs_opt
+r = edsvs_opt.reconstruct(edsvs_opt.load_case(sys.argv[2]))
+print(json.dumps({"wall_s": time.perf_counter() - t0, "build_s": r.build_time_s, "solve_s": r.solve_time_s,
+                  "success": r.success, "iterations": r.iterations}))
+"""
+
+
+def cold_examples() -> dict[str, dict]:
+    """Each example case's first reconstruction in a fresh interpreter with an empty compile cache."""
+    out = {}
+    for path in sorted(EXAMPLES.glob("*.toml")):
+        if path.stem.endswith("_truth"):
+            continue
+        with tempfile.TemporaryDirectory(prefix="edsvs_bench_cold_") as cache:
+            env = dict(os.environ, EDSVS_OPT_CACHE=cache)
+            proc = subprocess.run([sys.executable, "-c", _COLD_CHILD, str(ROOT), str(path)], env=env,
+                                  capture_output=True, text=True, timeout=900, check=False)
+        lines = proc.stdout.strip().splitlines()
+        try:
+            row = json.loads(lines[-1])
+        except (IndexError, json.JSONDecodeError):
+            row = {"wall_s": NAN, "build_s": NAN, "solve_s": NAN, "success": False, "iterations": NAN,
+                   "error": " ".join(proc.stderr.split())[-200:]}
+        out[path.stem] = row
+        print(f"  {path.stem:<20} wall {_fmt(row['wall_s'], '.1f'):>5} s: build {_fmt(row['build_s'], '.1f'):>5} s, "
+              f"solve {_fmt(row['solve_s'], '.2f'):>6} s ({row['iterations']} iterations, "
+              f"{'solved' if row['success'] else 'FAILED'}){' ' + row['error'] if 'error' in row else ''}", flush=True)
+    return out
 TARGET_ITERATIONS = 30
 MPH = 0.44704
 NLP_FUNCTIONS = ("jac_g", "hess_l", "g", "f", "grad_f")
@@ -139,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
                          "build then only includes the C compile if the library is not there yet")
     ap.add_argument("--repeats", type=int, default=None,
                     help="cached solves per layout, the best reported (default 3, --quick 1)")
+    ap.add_argument("--examples", action="store_true",
+                    help="also each example case's first reconstruction, in a fresh interpreter with an empty cache")
     ap.add_argument("--budget-s", type=float, default=180.0,
                     help="a layout whose first call takes longer gets no second solve; larger ones are skipped")
     args = ap.parse_args(argv)
@@ -300,6 +345,16 @@ def _run(args, counts: tuple[int, ...]) -> int:
         "substeps": str(rec.substeps),
         "quick": str(int(args.quick)),
     }
+    if args.examples:
+        print("cold: each example's first reconstruction in a fresh interpreter, empty compile cache")
+        rows = cold_examples()
+        for name, row in rows.items():
+            kv[f"cold_wall_s_{name}"] = _fmt(row["wall_s"], ".2f")
+            kv[f"cold_build_s_{name}"] = _fmt(row["build_s"], ".2f")
+            if not row["success"]:
+                failures.append(f"example {name} did not solve")
+        kv["cold_wall_max_s"] = _fmt(max((r["wall_s"] for r in rows.values()), default=NAN), ".2f")
+        kv["target_cold_wall_s"] = f"{TARGET_COLD_WALL_S:g}"
     return finish(kv, failures)
 
 

@@ -3,6 +3,7 @@ adjoint equal CasADi's own AD of the uncompiled chain (and central differences o
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import casadi as ca
@@ -79,3 +80,25 @@ def test_compiled_lagrangian_hessian_matches_ad_and_differences():
         e[k] = 1e-5 * max(1.0, abs(d0[k]))
         fd[:, k] = (np.array(g_ad(d0 + e)) - np.array(g_ad(d0 - e))).ravel() / (2 * e[k])
     np.testing.assert_allclose(got, fd, rtol=1e-4, atol=1e-5 * np.abs(want).max())
+
+
+def test_hessian_in_column_parts_sums_to_the_whole():
+    """The Hessian generated in two column parts (as a layout with many decisions is compiled) is
+    the one-part Hessian; which layouts are split."""
+    from edsvs_opt.reconstruction.hessian import SPLIT_DECISIONS, hessian_core, hessian_function, hessian_parts
+
+    pr = edsvs_opt.load_case(PROBLEM)
+    tx = Transcription(pr, compile=False)
+    lay = IntervalLayout(tx.structure, tx.M, len(tx.profiles), tuple(map(tuple, control_map(tx.profiles))), True,
+                         tx.theta)
+    whole = hessian_function(lay)
+    split = hessian_function(lay, cores=(hessian_core(lay, 0, 2), hessian_core(lay, 1, 2)))
+    p = pack_params(tx.structure, pr.vehicle, pr.surface, smoothing=0.01, rest_blend_mps=0.3)
+    rng = np.random.default_rng(5)
+    nc, M = lay.n_controls, tx.M
+    args = [np.array([1.0, -0.5, 0.05, 20.0, 0.3, 0.1, 3.0]), np.full(nc, 0.02), np.full(nc, -0.01), np.zeros(0),
+            np.zeros((len(edsvs_opt.layout.INPUTS), M + 1)), p, 0.05, rng.normal(size=7), rng.normal(size=(6, M)) * 1e-3]
+    want, got = np.array(whole(*args)), np.array(split(*args))
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    assert lay.n_decision < SPLIT_DECISIONS and hessian_parts(lay) == 1
+    assert hessian_parts(dataclasses.replace(lay, n_controls=3, control_map=((0.0,) * 3,) * 9)) == 2

@@ -15,7 +15,7 @@ for the interval ``x_{j+1} = f_j(x_j, q)``, ``j = 0..M-1`` (``q = (c0, c1, theta
 
 with ``A_j = [S_j; 0 I]`` and ``S_j = dx_j/dd`` the forward sensitivities. The one sub-step Function
 ``sub_hess`` gives both the adjoint ``lbar_j`` and the sub-step Hessian; ``hess_phi`` chains ``M`` of
-them after a forward pass of ``sub_sens``.
+them (``hess_core``) after a forward pass of ``sub_sens``, the interval Jacobian's own compiled sub-step.
 """
 
 from __future__ import annotations
@@ -26,9 +26,30 @@ from ..layout import INPUTS
 from .interval import NX, IntervalLayout, PATH_OUTPUTS, substep_functions
 
 
-def substep_hessian(lay: IntervalLayout) -> ca.Function:
+SPLIT_DECISIONS = 12
+"""An interval with this many decisions or more (brakes per axle unknown: 13) has its Hessian's
+columns generated in two libraries, compiled side by side with the interval's: its one sub-step
+Hessian is then the longest code to compile (measured on the braking case with EDR: 24 s of a 27 s
+build, its columns in two halves 17 s in all). A smaller Hessian stays in one (split, the lane
+change's halves took longer than the whole: gcc's register allocation on their code)."""
+
+
+def hessian_parts(lay: IntervalLayout) -> int:
+    """In how many libraries the Hessian's columns are generated (:data:`SPLIT_DECISIONS`)."""
+    return 2 if lay.n_decision >= SPLIT_DECISIONS else 1
+
+
+def hessian_columns(lay: IntervalLayout, part: int, parts: int) -> tuple[int, ...]:
+    """The columns of ``v = (x, c0, c1, theta)`` that part ``part`` of ``parts`` computes (contiguous,
+    as equal as they split)."""
+    n = lay.n_decision
+    return tuple(range(part * n // parts, (part + 1) * n // parts))
+
+
+def substep_hessian(lay: IntervalLayout, cols: tuple[int, ...] | None = None) -> ca.Function:
     """``sub_hess(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu) -> (lam_x, H)``: the adjoint
-    ``d(lam^T x_next + mu^T z)/dx`` and the Hessian of that scalar in ``v = (x, c0, c1, theta)``."""
+    ``d(lam^T x_next + mu^T z)/dx`` and the Hessian of that scalar in ``v = (x, c0, c1, theta)``, or
+    its columns ``cols`` (forward over reverse in those directions)."""
     sub, _ = substep_functions(lay)
     nc, nth = lay.n_controls, len(lay.theta)
     x = ca.SX.sym("x", NX)
@@ -39,24 +60,64 @@ def substep_hessian(lay: IntervalLayout) -> ca.Function:
     xn, z = sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1)
     L = ca.dot(lam, xn) + ca.dot(mu, z)
     v = ca.vertcat(x, c0, c1, theta)
-    H, grad = ca.hessian(L, v)
+    if cols is None:
+        H, grad = ca.hessian(L, v)
+    else:
+        grad = ca.gradient(L, v)
+        H = ca.jacobian(grad, v[list(cols)])
     return ca.Function("sub_hess", [x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu],
                        ca.cse([grad[:NX], H]),
                        ["x", "c0", "c1", "theta", "uf0", "uf1", "pfix", "dt", "s0", "s1", "lam", "mu"],
                        ["lam_x", "H"])
 
 
-def hessian_function(lay: IntervalLayout) -> ca.Function:
-    """``hess_phi(x, c0, c1, theta, ufix, pfix, h, lam, mu) -> H``: the Hessian (``n_decision`` square)
-    of ``lam^T x_end + sum_j mu[:, j]^T Z_sub[:, j]`` with respect to ``d = (x, c0, c1, theta)``."""
+def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Function:
+    """``hess_core(X_sub, S_sub, c0, c1, theta, ufix, pfix, h, lam, mu) -> H``: the backward pass of
+    :func:`hessian_function`, given the forward pass (the states ``X_sub`` at the sub-step starts,
+    ``NX x M``, and their sensitivities ``S_sub = dx_j/dd`` stacked, ``NX M x n_decision``); part
+    ``part`` of ``parts`` gives ``sum_j A_j^T Hj[:, c] A_j[c, :]`` for its columns ``c``
+    (:func:`hessian_columns`), and the parts sum to ``H``.
+
+    The forward pass is the interval Jacobian's own sub-step Function, compiled once with it; these
+    libraries hold the backward pass alone."""
     M, nd = lay.substeps, lay.n_decision
     nq = nd - NX
-    sub, sub_sens = substep_functions(lay)
-    sub_hess = substep_hessian(lay)
-    x = ca.MX.sym("x", NX)
+    sub, _ = substep_functions(lay)
+    cols = hessian_columns(lay, part, parts)
+    sub_hess = substep_hessian(lay, cols if parts > 1 else None)
+    X_sub, S_sub = ca.MX.sym("X_sub", NX, M), ca.MX.sym("S_sub", NX * M, nd)
     c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
     ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
     pfix, h = ca.MX.sym("pfix", sub.numel_in(6)), ca.MX.sym("h")
+    lam, mu = ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M)
+    s, dt = lay.fractions(), h / M
+    E = ca.MX(ca.horzcat(ca.DM(nq, NX), ca.DM.eye(nq)))
+    lbar, H = lam, ca.MX(nd, nd)
+    for j in reversed(range(M)):
+        lbar_j, Hj = sub_hess(X_sub[:, j], c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1], lbar,
+                              mu[:, j])
+        A = ca.vertcat(S_sub[j * NX:(j + 1) * NX, :], E)
+        H = H + ca.mtimes([A.T, Hj, A[list(cols), :]])
+        lbar = lbar_j
+    return ca.Function("hess_core", [X_sub, S_sub, c0, c1, theta, ufix, pfix, h, lam, mu], [H],
+                       ["X_sub", "S_sub", "c0", "c1", "theta", "ufix", "pfix", "h", "lam", "mu"], ["H"])
+
+
+def hessian_function(lay: IntervalLayout, sub_sens: ca.Function | None = None,
+                     cores: tuple[ca.Function, ...] | None = None) -> ca.Function:
+    """``hess_phi(x, c0, c1, theta, ufix, pfix, h, lam, mu) -> H``: the Hessian (``n_decision`` square)
+    of ``lam^T x_end + sum_j mu[:, j]^T Z_sub[:, j]`` with respect to ``d = (x, c0, c1, theta)``.
+
+    ``sub_sens`` and ``cores`` are the forward sub-step Function and the parts of :func:`hessian_core`,
+    compiled where they were (by default the symbolic ones, in one part)."""
+    M, nd = lay.substeps, lay.n_decision
+    nq = nd - NX
+    sub_sens = substep_functions(lay)[1] if sub_sens is None else sub_sens  # given: nothing symbolic is built
+    cores = (hessian_core(lay),) if cores is None else cores
+    x = ca.MX.sym("x", NX)
+    c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
+    ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
+    pfix, h = ca.MX.sym("pfix", sub_sens.numel_in(sub_sens.index_in("pfix"))), ca.MX.sym("h")
     lam, mu = ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M)
     s, dt = lay.fractions(), h / M
     # forward: the states and their sensitivities at every sub-step start
@@ -66,14 +127,7 @@ def hessian_function(lay: IntervalLayout) -> ca.Function:
         xs.append(xk)
         Ss.append(Sk)
         xk, Sk, _, _ = sub_sens(xk, Sk, c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1])
-    # backward: adjoints and the sub-step Hessians, mapped onto d
-    E = ca.MX(ca.horzcat(ca.DM(nq, NX), ca.DM.eye(nq)))
-    lbar, H = lam, ca.MX(nd, nd)
-    for j in reversed(range(M)):
-        lbar_j, Hj = sub_hess(xs[j], c0, c1, theta, ufix[:, j], ufix[:, j + 1], pfix, dt, s[j], s[j + 1], lbar,
-                              mu[:, j])
-        A = ca.vertcat(Ss[j], E)
-        H = H + ca.mtimes([A.T, Hj, A])
-        lbar = lbar_j
+    X_sub, S_sub = ca.horzcat(*xs), ca.vertcat(*Ss)
+    H = sum(core(X_sub, S_sub, c0, c1, theta, ufix, pfix, h, lam, mu) for core in cores)
     return ca.Function("hess_phi", [x, c0, c1, theta, ufix, pfix, h, lam, mu], [H],
                        ["x", "c0", "c1", "theta", "ufix", "pfix", "h", "lam", "mu"], ["H"])

@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..build import CFLAGS, compiled_many
+from ..build import compiled_many
 from ..integrator import step_function
 from ..layout import INPUTS, STATES, STEP_OUTPUTS, WHEELS
 from ..model import ModelStructure
@@ -137,9 +137,11 @@ def interval_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
     return phi, jac
 
 
-HESSIAN_CFLAGS = ("-O1", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
-"""The Hessian's sub-step code is about 25 times the step's: gcc's -O1 compiles it in half the time of
--O2 and it runs once per IPOPT iteration, not once per trial point."""
+INTERVAL_CFLAGS = ("-O1", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+"""The interval's sensitivity and Hessian code is one straight-line function per sub-step, tens of
+thousands of lines long, where gcc's -O2 passes add little: measured on the braking-in-a-turn case
+with EDR (brakes per axle unknown), the interval Jacobian compiles in 3.9 s at -O1 against 35 s at -O2
+and runs as fast (0.124 against 0.126 ms a call)."""
 
 
 @lru_cache(maxsize=None)
@@ -147,11 +149,18 @@ def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Fun
     """The interval Function with its decision Jacobian, and the Hessian of its Lagrangian terms
     (:mod:`.hessian`), compiled and cached on disk when possible (a cache hit builds nothing
     symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
-    from .hessian import hessian_function
+    from .hessian import hessian_core, hessian_function, hessian_parts
 
     if not compile:
         return interval_functions(lay)[0], hessian_function(lay), False
-    (funcs, lib), ((hess,), hlib) = compiled_many([
-        (f"phi_{lay.key}", ["phi", "jac_phi"], lambda: list(interval_functions(lay)), CFLAGS),
-        (f"hess_{lay.key}", ["hess_phi"], lambda: [hessian_function(lay)], HESSIAN_CFLAGS)])
-    return funcs[0], hess, lib is not None and hlib is not None
+    # the forward sub-step is exported from the interval library and serves the Hessian's forward pass;
+    # the Hessian's backward pass, a large one split by columns, in libraries compiled side by side
+    parts = hessian_parts(lay)
+    built = compiled_many([
+        (f"phi_{lay.key}", ["phi", "jac_phi", "sub_sens"],
+         lambda: [*interval_functions(lay), substep_functions(lay)[1]], INTERVAL_CFLAGS),
+        *[(f"hess{k}of{parts}_{lay.key}", ["hess_core"], (lambda k=k: [hessian_core(lay, k, parts)]),
+           INTERVAL_CFLAGS) for k in range(parts)]])
+    (funcs, lib), cores = built[0], built[1:]
+    hess = hessian_function(lay, sub_sens=funcs[2], cores=tuple(fs[0] for fs, _ in cores))
+    return funcs[0], hess, lib is not None and all(clib is not None for _, clib in cores)
