@@ -152,6 +152,23 @@ def _tire_path(path: str, group: str, key: str) -> ParameterPath:
                          lambda p, v: moved(p, v, True))
 
 
+def _tire_scale_path(path: str, group: str, key: str) -> ParameterPath:
+    """``vehicle.tires.<group>.<key>.scale``: each wheel's own value times a factor (nominal 1), so that
+    a prior on the front and rear cornering stiffness together keeps their ratio."""
+    name, _ = _TIRE[key]
+    wheels = TIRE_GROUPS[group]
+
+    def scaled(p: Problem, factor: float) -> Problem:
+        if not factor > 0:
+            raise InputError(f"{path} = {factor!r}: expected a scale factor > 0", field=path)
+        tires: dict[str, Tire] = {w: p.vehicle.tires[w] for w in WHEELS}
+        for w in wheels:
+            tires[w] = replace(tires[w], **{name: getattr(tires[w], name) * factor})
+        return replace(p, vehicle=replace(p.vehicle, tires=Wheels(**tires)))
+
+    return ParameterPath(path, "number", True, lambda p: 1.0, scaled, lambda p, d: scaled(p, 1.0 + d))
+
+
 def _initial_path(path: str, key: str) -> ParameterPath:
     name, kind = _INITIAL[key]
 
@@ -204,6 +221,7 @@ def valid_paths() -> list[str]:
     """Every path :func:`parameter_path` accepts, for messages and documentation."""
     out = [f"surface.{k}" for k in _SURFACE] + [f"vehicle.{k}" for k in _VEHICLE]
     out += [f"vehicle.tires.{g}.{k}" for g in TIRE_GROUPS for k in _TIRE]
+    out += [f"vehicle.tires.{g}.{k}.scale" for g in TIRE_GROUPS for k in _TIRE if k != "antilock"]
     out += [f"initial.{k}" for k in _INITIAL] + [f"driver.{t}.scale" for t in _DRIVER_TABLES]
     return out
 
@@ -227,6 +245,9 @@ def parameter_path(path: Any, field: str = "vary") -> ParameterPath:
         return _vehicle_path(path, rest[0])
     if top == "vehicle" and len(rest) == 3 and rest[0] == "tires" and rest[1] in TIRE_GROUPS and rest[2] in _TIRE:
         return _tire_path(path, rest[1], rest[2])
+    if (top == "vehicle" and len(rest) == 4 and rest[0] == "tires" and rest[1] in TIRE_GROUPS
+            and rest[2] in _TIRE and rest[2] != "antilock" and rest[3] == "scale"):
+        return _tire_scale_path(path, rest[1], rest[2])
     if top == "initial" and len(rest) == 1 and rest[0] in _INITIAL:
         return _initial_path(path, rest[0])
     if top == "driver" and len(rest) >= 2 and rest[-1] == "scale" and ".".join(rest[:-1]) in _DRIVER_TABLES:

@@ -36,10 +36,11 @@ def braking():
     return case, edsvs_opt.reconstruct(case)
 
 
-@pytest.mark.parametrize("key, rel", [("surface.friction_factor", 0.02), ("vehicle.mass", 0.02)])
+@pytest.mark.parametrize("key, rel", [("surface.friction_factor", 0.02), ("vehicle.mass", 0.02),
+                                      ("vehicle.tires.*.cornering_stiffness.scale", 0.05)])
 def test_linearised_derivative_matches_re_solving_with_the_parameter_moved(braking, key, rel):
     case, rec = braking
-    ranges = parameter_ranges(rec, {key: "normal(1, 0.1)" if key.startswith("surface") else "normal(1300 kg, 50 kg)"})
+    ranges = parameter_ranges(rec, {key: "normal(1300 kg, 50 kg)" if key == "vehicle.mass" else "normal(1, 0.1)"})
     (effect,) = ranges.effects
     path = parameter_path(key)
     h = rel * path.get(case.problem)

@@ -62,6 +62,26 @@ def test_a_tire_group_shift_moves_each_tire_from_its_own_value(problem):
                                                        for w in ("lf", "rf", "lr", "rr")]))
 
 
+def test_a_tire_scale_multiplies_each_tires_own_value(problem):
+    path = parameter_path("vehicle.tires.*.cornering_stiffness.scale")
+    before = np.array([problem.vehicle.tires[w].cornering_stiffness_N_per_rad for w in ("lf", "rf", "lr", "rr")])
+    assert path.get(problem) == 1.0 and path.kind == "number" and path.linear
+    moved = path.set(problem, 1.2)
+    after = np.array([moved.vehicle.tires[w].cornering_stiffness_N_per_rad for w in ("lf", "rf", "lr", "rr")])
+    np.testing.assert_allclose(after, 1.2 * before, rtol=1e-15)
+    shifted = path.shift(problem, 0.1)  # a shift of the factor from 1
+    np.testing.assert_allclose([shifted.vehicle.tires[w].cornering_stiffness_N_per_rad for w in ("lf", "rr")],
+                               1.1 * before[[0, 3]], rtol=1e-15)
+    front = parameter_path("vehicle.tires.front.mu_peak.scale").set(problem, 0.9)
+    assert front.vehicle.tires.lf.mu_peak == pytest.approx(0.9 * problem.vehicle.tires.lf.mu_peak)
+    assert front.vehicle.tires.lr.mu_peak == problem.vehicle.tires.lr.mu_peak
+    with pytest.raises(InputError, match=r"vehicle.tires.\*.cornering_stiffness.scale = 0.0: expected a scale "
+                                         r"factor > 0"):
+        path.set(problem, 0.0)
+    with pytest.raises(InputError, match="unknown parameter path 'vehicle.tires.lf.antilock.scale'"):
+        parameter_path("vehicle.tires.lf.antilock.scale")
+
+
 def test_unknown_path_names_the_closest_valid_one():
     with pytest.raises(InputError, match=r"unknown parameter path 'surface.friction'; did you mean "
                                          r"'surface.friction_factor'\?") as e:
