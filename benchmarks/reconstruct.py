@@ -76,8 +76,8 @@ t0 = time.perf_counter()
 sys.path.insert(0, sys.argv[1])
 import edsvs_opt
 r = edsvs_opt.reconstruct(edsvs_opt.load_case(sys.argv[2]))
-print(json.dumps({"wall_s": time.perf_counter() - t0, "build_s": r.build_time_s, "solve_s": r.solve_time_s,
-                  "success": r.success, "iterations": r.iterations}))
+print(json.dumps({"wall_s": time.perf_counter() - t0, "build_s": float(r.build_time_s),
+                  "solve_s": float(r.solve_time_s), "success": bool(r.success), "iterations": int(r.iterations)}))
 """
 
 
