@@ -156,7 +156,9 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
     if cc is None:
         warnings.warn("no C compiler found: running the model through CasADi's virtual machine (slower)")
         return [(make(), None) for _, _, make, _ in specs]
-    specs = [(tag, names, make, (*cflags, *target_flags(cc))) for tag, names, make, cflags in specs]
+    gcc = bool(target_flags(cc))  # gcc answered for its target: its --param flags apply
+    specs = [(tag, names, make, (*(f for f in cflags if gcc or not f.startswith("--param")), *target_flags(cc)))
+             for tag, names, make, cflags in specs]
     names_ = [_library_name(tag, cc, cflags) for tag, _, _, cflags in specs]
     found = [library_cache.find(n) for n in names_]  # verified against their manifests: never a damaged dlopen
     todo = [i for i, lib in enumerate(found) if lib is None]

@@ -49,6 +49,20 @@ def test_broken_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch):
     assert list(cache.iterdir()) == []  # the failed build left nothing
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+@pytest.mark.parametrize("gcc", [True, False])
+def test_gcc_params_reach_gcc_only(cache, monkeypatch, gcc):
+    """A ``--param`` flag (gcc's) is passed where gcc answered for its target, and left out for
+    another compiler, whose other flags are kept."""
+    seen: list[list[str]] = []
+    monkeypatch.setattr(build_module, "target_flags", lambda cc: ("-march=x",) if gcc else ())
+    monkeypatch.setattr(build_module.library_cache, "run_compiler", lambda cmd, cwd: seen.append(cmd) or "stopped")
+    with pytest.warns(UserWarning, match="compiling the model failed"):
+        compiled("unit_test_param", ["twice"], _make, ("-O1", "--param=ira-max-conflict-table-size=0"))
+    (cmd,) = seen
+    assert "-O1" in cmd and ("--param=ira-max-conflict-table-size=0" in cmd) == gcc
+
+
 def test_no_compiler_falls_back_with_a_warning(cache, monkeypatch):
     monkeypatch.setattr(build_module.shutil, "which", lambda name: None)
     with pytest.warns(UserWarning, match="no C compiler found"):

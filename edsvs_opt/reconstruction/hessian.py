@@ -28,10 +28,11 @@ from .interval import NX, IntervalLayout, PATH_OUTPUTS, substep_functions
 
 SPLIT_DECISIONS = 12
 """An interval with this many decisions or more (brakes per axle unknown: 13) has its Hessian's
-columns generated in two libraries, compiled side by side with the interval's: its one sub-step
-Hessian is then the longest code to compile (measured on the braking case with EDR: 24 s of a 27 s
-build, its columns in two halves 17 s in all). A smaller Hessian stays in one (split, the lane
-change's halves took longer than the whole: gcc's register allocation on their code)."""
+columns generated in two libraries, compiled side by side with the interval's. Measured on the
+braking case with EDR: the build 15.9 s against 20.8 s in one library, and the interval Hessian
+0.83 against 1.22 ms a call (gcc allocates the registers of the smaller functions better). The
+lane change's (9 decisions) runs faster split too, 0.45 against 0.77 ms, but builds in 22 against
+14-16 s: a first run that the split would make longer than its solves save there."""
 
 
 def hessian_parts(lay: IntervalLayout) -> int:
@@ -60,11 +61,10 @@ def substep_hessian(lay: IntervalLayout, cols: tuple[int, ...] | None = None) ->
     xn, z = sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1)
     L = ca.dot(lam, xn) + ca.dot(mu, z)
     v = ca.vertcat(x, c0, c1, theta)
-    if cols is None:
-        H, grad = ca.hessian(L, v)
-    else:
-        grad = ca.gradient(L, v)
-        H = ca.jacobian(grad, v[list(cols)])
+    grad = ca.gradient(L, v)
+    # forward over reverse in the columns' directions; CasADi's symmetric ca.hessian runs slower here
+    # (the braking case's interval Hessian 1.74 against 1.22 ms in one part)
+    H = ca.jacobian(grad, v[list(range(v.numel()) if cols is None else cols)])
     return ca.Function("sub_hess", [x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu],
                        ca.cse([grad[:NX], H]),
                        ["x", "c0", "c1", "theta", "uf0", "uf1", "pfix", "dt", "s0", "s1", "lam", "mu"],
@@ -84,7 +84,7 @@ def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Funct
     nq = nd - NX
     sub, _ = substep_functions(lay)
     cols = hessian_columns(lay, part, parts)
-    sub_hess = substep_hessian(lay, cols if parts > 1 else None)
+    sub_hess = substep_hessian(lay, cols)
     X_sub, S_sub = ca.MX.sym("X_sub", NX, M), ca.MX.sym("S_sub", NX * M, nd)
     c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
     ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
