@@ -32,7 +32,10 @@ columns generated in two libraries, compiled side by side with the interval's. M
 braking case with EDR: the build 15.9 s against 20.8 s in one library, and the interval Hessian
 0.83 against 1.22 ms a call (gcc allocates the registers of the smaller functions better). The
 lane change's (9 decisions) runs faster split too, 0.45 against 0.77 ms, but builds in 22 against
-14-16 s: a first run that the split would make longer than its solves save there."""
+14-16 s: a first run that the split would make longer than its solves save there. One part is
+CasADi's symmetric ``ca.hessian``: forward over reverse in all columns runs as fast on the lane
+change (0.77 ms) but rounds differently, and the ``yaw_to_rest`` twin, a loss-of-control case whose
+convergence flips with rounding, then stopped at the iteration limit."""
 
 
 def hessian_parts(lay: IntervalLayout) -> int:
@@ -61,10 +64,11 @@ def substep_hessian(lay: IntervalLayout, cols: tuple[int, ...] | None = None) ->
     xn, z = sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1)
     L = ca.dot(lam, xn) + ca.dot(mu, z)
     v = ca.vertcat(x, c0, c1, theta)
-    grad = ca.gradient(L, v)
-    # forward over reverse in the columns' directions; CasADi's symmetric ca.hessian runs slower here
-    # (the braking case's interval Hessian 1.74 against 1.22 ms in one part)
-    H = ca.jacobian(grad, v[list(range(v.numel()) if cols is None else cols)])
+    if cols is None:
+        H, grad = ca.hessian(L, v)
+    else:  # forward over reverse in the columns' directions
+        grad = ca.gradient(L, v)
+        H = ca.jacobian(grad, v[list(cols)])
     return ca.Function("sub_hess", [x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1, lam, mu],
                        ca.cse([grad[:NX], H]),
                        ["x", "c0", "c1", "theta", "uf0", "uf1", "pfix", "dt", "s0", "s1", "lam", "mu"],
@@ -84,7 +88,7 @@ def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Funct
     nq = nd - NX
     sub, _ = substep_functions(lay)
     cols = hessian_columns(lay, part, parts)
-    sub_hess = substep_hessian(lay, cols)
+    sub_hess = substep_hessian(lay, cols if parts > 1 else None)
     X_sub, S_sub = ca.MX.sym("X_sub", NX, M), ca.MX.sym("S_sub", NX * M, nd)
     c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
     ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
