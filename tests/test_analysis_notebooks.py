@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,9 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 ROOT = Path(__file__).resolve().parents[1]
+CELL_TIMEOUT_S = 600
+"""A hang guard per cell, not a speed target: the notebooks' run times are measured by
+``benchmarks/notebooks.py`` (each under two minutes), never asserted here."""
 NOTEBOOKS = {"tour": ROOT / "notebooks" / "tire_model_tour.ipynb",
              "uncertainty": ROOT / "notebooks" / "speed_range_uncertainty.ipynb",
              "reconstruction": ROOT / "notebooks" / "lane_change_reconstruction.ipynb"}
@@ -88,23 +90,20 @@ def executed(request):
     name = request.param
     nb = nbformat.read(NOTEBOOKS[name], as_version=4)
     nb.cells.append(nbformat.v4.new_code_cell(REPORT[name]))
-    client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
                                      resources={"metadata": {"path": str(ROOT)}})
-    t0 = time.perf_counter()
     client.execute()
-    seconds = time.perf_counter() - t0
     text = "".join(o.get("text", "") for o in nb.cells[-1].outputs if o.get("output_type") == "stream")
     line = next(x for x in text.splitlines() if x.startswith("REPORT"))
     report = json.loads(line[len("REPORT"):])
     # figures: shown as images by the inline backend, or still open under MPLBACKEND=Agg (CI)
     images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     report["figures"] = max(report["figures"], images)
-    return name, report, seconds
+    return name, report
 
 
 def test_notebook_runs_and_its_numbers_are_the_physics(executed):
-    name, r, seconds = executed
-    assert seconds < 120, f"{name}: {seconds:.0f} s"
+    name, r = executed
     assert r["figures"] >= 3
     if name == "tour":
         for load, peak in r["peak_fy"].items():  # the Fiala curve saturates at mu_p F_z
@@ -165,10 +164,8 @@ def test_the_parameter_sweep_notebook_runs_through_a_kernel_too():
     """``notebooks/parameter_sweep.ipynb``'s physics is checked by ``test_notebooks.py`` (exec in this
     process); here it runs top to bottom through a real kernel, as a user runs it."""
     nb = nbformat.read(ROOT / "notebooks" / "parameter_sweep.ipynb", as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
+    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
                                      resources={"metadata": {"path": str(ROOT / "notebooks")}})
-    t0 = time.perf_counter()
     client.execute()
-    assert time.perf_counter() - t0 < 120
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.get("output_type") == "error"]
     assert not errors

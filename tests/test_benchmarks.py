@@ -1,5 +1,5 @@
-"""The benchmarks run and report: ``benchmarks/forward.py --quick``, ``benchmarks/reconstruct.py --quick``
-and ``benchmarks/sweep.py --quick`` exit 0 and their last lines are ``key=value`` pairs with the required
+"""The benchmarks run and report: ``benchmarks/forward.py --quick``, ``benchmarks/reconstruct.py --quick``,
+``benchmarks/sweep.py --quick`` and ``benchmarks/notebooks.py --quick`` exit 0 and their last lines are ``key=value`` pairs with the required
 keys. No speed is asserted (timings depend on the machine)."""
 
 import os
@@ -16,11 +16,13 @@ REQUIRED = ("warm_steps_per_s", "cold_s", "cold_cached_s", "python_loop_steps_pe
 
 RECONSTRUCT_REQUIRED = ("iterations_80", "solve_s_80", "build_s_80")
 SWEEP_REQUIRED = ("sweep_s", "loop_s", "sweep_over_loop", "workers", "sensitivity_fd_max_rel_err")
+NOTEBOOKS_REQUIRED = ("seconds_tire_model_tour", "max_s", "target_s")
 
 
 @pytest.mark.parametrize("script, required, timeout", [("forward.py", REQUIRED, 300),
                                                        ("reconstruct.py", RECONSTRUCT_REQUIRED, 600),
-                                                       ("sweep.py", SWEEP_REQUIRED, 300)])
+                                                       ("sweep.py", SWEEP_REQUIRED, 300),
+                                                       ("notebooks.py", NOTEBOOKS_REQUIRED, 600)])
 def test_benchmark_quick_run_prints_its_key_values(script, required, timeout):
     # a smoke run: the script works and its last line carries the keys; no speed is asserted
     env = dict(os.environ)
