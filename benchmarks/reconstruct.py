@@ -67,6 +67,9 @@ REFERENCE_INTERVALS = 80
 FULL_INTERVALS = (40, 80, 160, 320, 640)
 QUICK_INTERVALS = (40, 80)
 TARGET_SOLVE_S_80 = 0.5
+TARGET_ITERATIONS = 30
+MPH = 0.44704
+NLP_FUNCTIONS = ("jac_g", "hess_l", "g", "f", "grad_f")
 TARGET_COLD_WALL_S = 20.0
 EXAMPLES = ROOT / "problems" / "reconstruction"
 
@@ -102,9 +105,8 @@ def cold_examples() -> dict[str, dict]:
               f"solve {_fmt(row['solve_s'], '.2f'):>6} s ({row['iterations']} iterations, "
               f"{'solved' if row['success'] else 'FAILED'}){' ' + row['error'] if 'error' in row else ''}", flush=True)
     return out
-TARGET_ITERATIONS = 30
-MPH = 0.44704
-NLP_FUNCTIONS = ("jac_g", "hess_l", "g", "f", "grad_f")
+
+
 NAN = float("nan")
 
 

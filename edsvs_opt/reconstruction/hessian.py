@@ -30,7 +30,8 @@ SPLIT_DECISIONS = 12
 """An interval with this many decisions or more (brakes per axle unknown: 13) has its Hessian's
 columns generated in two libraries, compiled side by side with the interval's. Measured on the
 braking case with EDR: the build 15.9 s against 20.8 s in one library, and the interval Hessian
-0.83 against 1.22 ms a call (gcc allocates the registers of the smaller functions better). The
+0.83 against 1.74 ms a call in one part (gcc allocates the registers of the smaller functions
+better). The
 lane change's (9 decisions) runs faster split too, 0.45 against 0.77 ms, but builds in 22 against
 14-16 s: a first run that the split would make longer than its solves save there. One part is
 CasADi's symmetric ``ca.hessian``: forward over reverse in all columns runs as fast on the lane
@@ -75,6 +76,14 @@ def substep_hessian(lay: IntervalLayout, cols: tuple[int, ...] | None = None) ->
                        ["lam_x", "H"])
 
 
+def _data_symbols(lay: IntervalLayout, n_pfix: int) -> tuple[ca.MX, ...]:
+    """The interval's inputs after its state, and the multipliers: ``c0, c1, theta, ufix, pfix, h, lam, mu``."""
+    nc, M = lay.n_controls, lay.substeps
+    return (ca.MX.sym("c0", nc), ca.MX.sym("c1", nc), ca.MX.sym("theta", len(lay.theta)),
+            ca.MX.sym("ufix", len(INPUTS), M + 1), ca.MX.sym("pfix", n_pfix), ca.MX.sym("h"),
+            ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M))
+
+
 def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Function:
     """``hess_core(X_sub, S_sub, c0, c1, theta, ufix, pfix, h, lam, mu) -> H``: the backward pass of
     :func:`hessian_function`, given the forward pass (the states ``X_sub`` at the sub-step starts,
@@ -90,10 +99,7 @@ def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Funct
     cols = hessian_columns(lay, part, parts)
     sub_hess = substep_hessian(lay, cols if parts > 1 else None)
     X_sub, S_sub = ca.MX.sym("X_sub", NX, M), ca.MX.sym("S_sub", NX * M, nd)
-    c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
-    ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
-    pfix, h = ca.MX.sym("pfix", sub.numel_in(6)), ca.MX.sym("h")
-    lam, mu = ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M)
+    c0, c1, theta, ufix, pfix, h, lam, mu = _data_symbols(lay, sub.numel_in(6))
     s, dt = lay.fractions(), h / M
     E = ca.MX(ca.horzcat(ca.DM(nq, NX), ca.DM.eye(nq)))
     lbar, H = lam, ca.MX(nd, nd)
@@ -119,10 +125,7 @@ def hessian_function(lay: IntervalLayout, sub_sens: ca.Function | None = None,
     sub_sens = substep_functions(lay)[1] if sub_sens is None else sub_sens  # given: nothing symbolic is built
     cores = (hessian_core(lay),) if cores is None else cores
     x = ca.MX.sym("x", NX)
-    c0, c1, theta = ca.MX.sym("c0", lay.n_controls), ca.MX.sym("c1", lay.n_controls), ca.MX.sym("theta", len(lay.theta))
-    ufix = ca.MX.sym("ufix", len(INPUTS), M + 1)
-    pfix, h = ca.MX.sym("pfix", sub_sens.numel_in(sub_sens.index_in("pfix"))), ca.MX.sym("h")
-    lam, mu = ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M)
+    c0, c1, theta, ufix, pfix, h, lam, mu = _data_symbols(lay, sub_sens.numel_in(sub_sens.index_in("pfix")))
     s, dt = lay.fractions(), h / M
     # forward: the states and their sensitivities at every sub-step start
     Sk = ca.MX(ca.horzcat(ca.DM.eye(NX), ca.DM(NX, nq)))
