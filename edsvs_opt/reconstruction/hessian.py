@@ -29,9 +29,9 @@ from .interval import NX, IntervalLayout, PATH_OUTPUTS, substep_functions
 SPLIT_DECISIONS = 12
 """An interval with this many decisions or more (brakes per axle unknown: 13) has its Hessian's
 columns generated in two libraries, compiled side by side with the interval's. Measured on the
-braking case with EDR: the build 15.9 s against 20.8 s in one library, and the interval Hessian
-0.83 against 1.74 ms a call in one part (gcc allocates the registers of the smaller functions
-better). The
+braking case with EDR: the interval's libraries build in 15.9 s in two halves against 20.8 s with
+its columns in one, and the interval Hessian runs in 0.83 against 1.74 ms a call in one part
+(``ca.hessian``; gcc allocates the registers of the smaller functions better). The
 lane change's (9 decisions) runs faster split too, 0.45 against 0.77 ms, but builds in 22 against
 14-16 s: a first run that the split would make longer than its solves save there. One part is
 CasADi's symmetric ``ca.hessian``: forward over reverse in all columns runs as fast on the lane
