@@ -150,3 +150,87 @@ def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
         assert a < m["speed_at_start_mps"] < b and a <= v <= b
         assert m["speed_at_start_mps"] == pytest.approx(rec.initial_speed_mps, abs=0.05)
         assert b - a == pytest.approx(hi - lo, rel=0.2)
+
+
+def _flagged_run(speed=20.0, T=2.0, on_from=0.5, on_until=1.5):
+    run = _straight_run(speed, T, heading=0.0)
+    flag = ((run.t >= on_from) & (run.t < on_until)).astype(float)
+    return RunContext(run.t, run.states, {}, T, flags={w: flag for w in ("lf", "rf", "lr", "rr")})
+
+
+def test_mark_length_on_a_run_is_speed_times_flagged_time():
+    """At constant speed v and no yaw, the ground a wheel covers with its flag on between lo and hi is
+    v times the overlap of [lo, hi] with the flag's span (closed form), and the rest of the time off."""
+    v, run = 20.0, _flagged_run(20.0, on_from=0.5, on_until=1.5)
+    for lo, hi in ((0.2, 0.7), (0.6, 1.2), (1.3, 1.9), (0.0, 2.0)):
+        on = max(0.0, min(hi, 1.5) - max(lo, 0.5))
+        got = run.mark_length("lf", (1.3, -0.7), lo, hi, (0.0, 2.0))
+        assert got == pytest.approx(v * on, abs=v * 2 * 2.0 / 400)
+        off = run.mark_length("lf", (1.3, -0.7), lo, hi, (0.0, 2.0), marked=False)
+        assert got + off == pytest.approx(v * (hi - lo), rel=1e-6)
+
+
+def test_mark_length_in_the_nlp_equals_the_run_s():
+    """The CasADi form (flags on the sub-step grid, states linear between nodes, a free limit through
+    rounded hinges) against the numpy form on the same motion: a yawing run, flags from 0.52 s."""
+    T, N, M = 2.0, 20, 5
+    dt = T / (N * M)
+    nodes = np.linspace(0.0, T, N + 1)
+    t = np.linspace(0.0, T, 2001)
+    u, r = 20.0 - 3.0 * t, 0.3 * np.sin(t)
+    states = {"x_m": np.zeros_like(t), "y_m": np.zeros_like(t), "psi_rad": np.zeros_like(t), "u_mps": u,
+              "v_mps": 0.5 * r, "r_radps": r, "s_m": np.zeros_like(t)}
+    from edsvs_opt.reconstruction.context import IX
+    X = np.zeros((len(IX), N + 1))
+    for f, i in IX.items():
+        X[i] = np.interp(nodes, t, states[f])
+    sub_t = np.arange(N * M) * dt
+    flag_sub = (sub_t >= 0.52).astype(float)
+    run = RunContext(nodes, {f: X[i] for f, i in IX.items()}, {}, T,
+                     flags={"rr": np.interp(nodes, sub_t, flag_sub)})
+    # the run's flags and states at the sub-steps, to compare like with like
+    run = RunContext(sub_t, {f: np.interp(sub_t, nodes, X[i]) for f, i in IX.items()}, {}, T, flags={"rr": flag_sub})
+    zf = ca.MX.sym("zf", 1, N * M)
+    ctx = NodeContext(ca.MX(ca.DM(X)), nodes, {}, flags={"rr": (zf, list(range(N * M)))}, substep_s=dt)
+    lo, hi = ca.MX.sym("lo"), ca.MX.sym("hi")
+    f = ca.Function("f", [zf, lo, hi], [ctx.mark_length("rr", (-1.4, 0.75), lo, hi, (0.2, 1.8))])
+    for a, b in ((0.3, 0.9), (0.61, 1.33), (0.2, 1.7)):
+        got = float(f(ca.DM(flag_sub).T, a, b))
+        ref = run.mark_length("rr", (-1.4, 0.75), a, b, (0.2, 1.8))
+        assert got == pytest.approx(ref, abs=0.02 * 20.0 * dt)
+
+
+def test_mark_ends_keys_and_their_errors(tmp_path):
+    text = (FOLDER / "skid_to_rest.toml").read_text()
+    for f in FOLDER.glob("skid_to_rest_mark_*.csv"):
+        (tmp_path / f.name).write_text(f.read_text())
+    (tmp_path / "case.toml").write_text(text.replace('wheel = "lf"', 'wheel = "lf"\nends = true\nsigma_ends = "1 ft"', 1))
+    mark = edsvs_opt.load_case(tmp_path / "case.toml").evidence.terms[1]
+    assert mark.ends and mark.sigma_ends_m == pytest.approx(0.3048)
+    assert [o.name for o in mark.observations(None)][-1] == "mark_1_ends"
+    for new, expected in (('ends = "yes"', "evidence.marks[0].ends = 'yes': expected true or false"),
+                          ('sigma_ends = "0 m"', "evidence.marks[0].sigma_ends")):
+        (tmp_path / "case.toml").write_text(text.replace('wheel = "lf"', f'wheel = "lf"\n{new}', 1))
+        with pytest.raises(InputError) as e:
+            edsvs_opt.load_case(tmp_path / "case.toml")
+        assert expected in str(e.value)
+
+
+def test_skid_twin_with_its_mark_ends_as_evidence_converges_and_the_replay_marks_where_surveyed(tmp_path):
+    """``ends = true``: the mark flags of the intervals enter the NLP; on the skid_to_rest twin (brake
+    known, locked from the mark's start) the solve converges to the same speed, and the exact replay
+    leaves its marks where surveyed (the three lengths within a sub-step's travel)."""
+    text = (FOLDER / "skid_to_rest.toml").read_text()
+    for f in FOLDER.glob("skid_to_rest_mark_*.csv"):
+        (tmp_path / f.name).write_text(f.read_text())
+    (tmp_path / "case.toml").write_text(text.replace('kind = "skid"', 'kind = "skid"\nends = true'))
+    truth = json.loads((FOLDER / "skid_to_rest_truth.json").read_text())
+    rec = edsvs_opt.reconstruct(edsvs_opt.load_case(tmp_path / "case.toml"))
+    assert rec.success, rec.messages
+    lo, hi = rec.initial_speed_ci95_mps
+    assert lo <= truth["initial_speed"]["mps"] <= hi
+    assert rec.transcription.mark_wheels == ("lf", "rr")
+    step = rec.initial_speed_mps * rec.case.settings.interval_s / rec.case.settings.substeps
+    for label in ("mark_1", "mark_2"):
+        m = rec.summary()["marks"][label]
+        assert m["unmarked_within_m"] < step and m["marked_before_start_m"] < step and m["marked_after_end_m"] < step

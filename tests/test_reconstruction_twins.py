@@ -55,3 +55,29 @@ def test_smooth_twin_stays_at_rest_after_a_yaw_to_rest():
     assert np.all(np.diff(speed[after]) <= 1e-12)  # it slows down monotonically, no ringing
     creep = np.hypot(np.ptp(Xv.x_m[after]), np.ptp(Xv.y_m[after]))
     assert creep < 0.1  # metres in the last 0.8 s
+
+
+def test_skid_marks_with_an_unknown_braking_onset():
+    """skid_onset: a camera track before the braking, two skid marks and the rest pose; the brake
+    (onset and level) unknown. The marks' start gives the start of the solve its lock-up (the
+    skid-mark hypothesis), and the truth's initial speed and the speed where the marks begin lie in
+    their 95 % intervals."""
+    from edsvs_opt.reconstruction.evidence import TireMark
+
+    truth = json.loads((FOLDER / "skid_onset_truth.json").read_text())
+    case = edsvs_opt.load_case(FOLDER / "skid_onset.toml")
+    rec = edsvs_opt.reconstruct(case)
+    assert rec.success, rec.messages
+    lo, hi = rec.initial_speed_ci95_mps
+    assert lo <= truth["initial_speed"]["mps"] <= hi
+    t_mark = truth["evidence"]["marks"][0]["from_s"]  # where the truth's wheels began marking
+    run = edsvs_opt.simulate(edsvs_opt.load_problem(FOLDER / "skid_onset_truth.toml"))
+    speed_true = float(np.interp(t_mark, run.time_s, run.output("speed_mps")))
+    for label, m in rec.summary()["marks"].items():
+        assert abs(m["start_time_s"] - t_mark) < 0.1, label
+        a, b = m["speed_at_start_ci95_mps"]
+        assert a <= speed_true <= b, (label, a, speed_true, b)
+    assert rec.replay_max_deviation_m() < 0.5
+    assert {t.chosen_wheel for t in rec.case.evidence.terms if isinstance(t, TireMark)} == {"lf", "rr"}
+    # no braking where the track shows none (before 0.6 s)
+    assert rec.profile("brake")[rec.node_times_s < 0.6].max() < 0.05

@@ -7,13 +7,14 @@ Both return columns (``n x 1`` expressions, or 1-D arrays), one entry per reques
 
 from __future__ import annotations
 
+from functools import lru_cache
 from types import SimpleNamespace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ..layout import STATES
+from ..layout import STATES, WHEELS
 from ..ops import EXACT, Smooth
 from ..tables import lerp_table
 
@@ -33,6 +34,42 @@ QUANTITIES = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps", "speed_mps",
 """What :meth:`value` may be asked for: a state, the speed ``hypot(u, v)``, the accelerations in vehicle
 axes ``du/dt - r v`` and ``dv/dt + r u`` (SAE: forward, right), the steering-wheel angle (road-wheel
 steer times the steer ratio)."""
+
+
+SPEED_FLOOR_MPS = 1e-3
+"""Added in quadrature to a wheel's ground speed in a mark's length, so that its derivative stays
+finite at rest (a bias of at most this speed times the time at rest)."""
+
+
+def point_speed(m: Any, u: Any, v: Any, r: Any, offset: tuple[float, float]) -> Any:
+    """Ground speed of a point fixed on the body (``offset``: forward, right of the CG, m), with
+    :data:`SPEED_FLOOR_MPS`: ``|(u - r b, v + r a)|``."""
+    a, b = offset
+    return m.sqrt((u - r * b) ** 2 + (v + r * a) ** 2 + SPEED_FLOOR_MPS**2)
+
+
+def cumulative_trapezoid(values: list, dt: float) -> list:
+    """Running integral of ``values`` sampled every ``dt`` (trapezoids), from 0."""
+    out = [0.0 * values[0]]
+    for k in range(1, len(values)):
+        out.append(out[-1] + 0.5 * dt * (values[k - 1] + values[k]))
+    return out
+
+
+@lru_cache(maxsize=None)
+def _length_function(i0: int, n: int, dt: float, offset: tuple[float, float], marked: bool) -> ca.Function:
+    """``length(F, u, v, r, lo, hi)``: the integral from ``lo`` to ``hi`` of the flag (or one minus
+    it) times the ground speed of the body point ``offset``, all sampled at the ``n`` sub-steps from
+    number ``i0`` (an SX Function: the NLP calls it, CasADi differentiates it cheaply)."""
+    F, u, v, r = (ca.SX.sym(k, n) for k in ("F", "u", "v", "r"))
+    lo, hi = ca.SX.sym("lo"), ca.SX.sym("hi")
+    speed = point_speed(ca, u, v, r, offset)
+    g = [(F[k] if marked else 1 - F[k]) * speed[k] for k in range(n)]
+    C = cumulative_trapezoid(g, dt)
+    t = list((i0 + np.arange(n)) * dt)
+    ops = Smooth(FREE_TIME_WIDTH * dt)
+    return ca.Function("mark_length", [F, u, v, r, lo, hi], [lerp_table(ops, hi, t, C) - lerp_table(ops, lo, t, C)],
+                       ["F", "u", "v", "r", "lo", "hi"], ["length"])
 
 
 def node_rates(m: Any, row: Any, h: float, n: int) -> list:
@@ -96,9 +133,12 @@ class NodeContext:
     m = CASADI
 
     def __init__(self, X: Any, nodes: np.ndarray, decisions: dict[str, Any], steer: Any = None,
-                 steer_ratio: float = 1.0) -> None:
+                 steer_ratio: float = 1.0, flags: dict[str, tuple[Any, list[int]]] | None = None,
+                 substep_s: float | None = None) -> None:
         self.X, self.nodes, self._decisions = X, np.asarray(nodes, dtype=float), decisions
+        self.horizon_s = float(self.nodes[-1])
         self._steer, self._ratio = steer, steer_ratio  # road-wheel steer at the nodes (a row)
+        self._flags, self._dt = flags or {}, substep_s  # by wheel: a row of mark flags, their sub-step numbers
         psi, u, v = X[IX["psi_rad"], :], X[IX["u_mps"], :], X[IX["v_mps"], :]
         self._pose = ca.vertcat(X[IX["x_m"], :], X[IX["y_m"], :], psi)
         self._pose_dot = ca.vertcat(u * ca.cos(psi) - v * ca.sin(psi), u * ca.sin(psi) + v * ca.cos(psi),
@@ -142,6 +182,27 @@ class NodeContext:
             out.append(lerp_table(ops, times[i], list(self.nodes[k0:k1 + 1]), [row[k] for k in range(k0, k1 + 1)]))
         return ca.vertcat(*out)
 
+    def mark_length(self, wheel: str, offset: tuple[float, float], lo: Any, hi: Any, window: tuple[float, float],
+                    marked: bool = True) -> Any:
+        """Ground length (m) the wheel at ``offset`` travels between the times ``lo`` and ``hi`` (free
+        scalars, within ``window``, s) with its mark flag on (``marked``) or off: the integral of the
+        flag times its ground speed over the sub-steps in ``window`` (the states linear between nodes),
+        linear in a limit between sub-steps (rounded hinges, :data:`FREE_TIME_WIDTH` of a sub-step).
+        The transcription gives the flags of the sub-steps the terms'
+        :meth:`~.evidence.Term.flag_spans` name."""
+        dt = self._dt
+        n_sub = int(round(self.horizon_s / dt))
+        i0, i1 = max(0, int(np.floor(window[0] / dt + 1e-9))), min(n_sub - 1, int(np.ceil(window[1] / dt - 1e-9)))
+        row, cols = self._flags[wheel]
+        p0 = cols.index(i0) if i0 in cols else -1
+        if p0 < 0 or p0 + i1 - i0 >= len(cols) or cols[p0 + i1 - i0] != i1:
+            raise RuntimeError(f"mark flags of {wheel} at sub-steps {i0}..{i1} were not requested (flag_spans)")
+        t = np.arange(i0, i1 + 1) * dt
+        u, v, r = (self.value(q, t) for q in ("u_mps", "v_mps", "r_radps"))
+        F = row[p0:p0 + i1 - i0 + 1].T
+        f = _length_function(i0, i1 - i0 + 1, dt, tuple(offset), marked)
+        return f(F, u, v, r, lo, hi)
+
     def end(self, q: str) -> Any:
         """Quantity ``q`` at the horizon's end."""
         xe = self.X[:, -1]
@@ -158,16 +219,18 @@ class RunContext:
     m = NUMPY
 
     def __init__(self, time_s: np.ndarray, states: dict[str, np.ndarray], decisions: dict[str, float],
-                 horizon_s: float, steer: np.ndarray | None = None, steer_ratio: float = 1.0) -> None:
+                 horizon_s: float, steer: np.ndarray | None = None, steer_ratio: float = 1.0,
+                 flags: dict[str, np.ndarray] | None = None) -> None:
         self.t, self.states, self._decisions, self.horizon_s = np.asarray(time_s, dtype=float), states, decisions, \
             horizon_s
         self._steer, self._ratio = steer, steer_ratio  # road-wheel steer at time_s, if known
+        self.flags = flags  # the mark flags at time_s by wheel, if known
 
     @classmethod
     def of_run(cls, run: Any, decisions: dict[str, float], horizon_s: float) -> "RunContext":
         """From a :class:`~edsvs_opt.results.SimulationResult`."""
         return cls(run.time_s, {f: run.state(f) for f in IX}, decisions, horizon_s, run.input("steer_rad"),
-                   run.problem.vehicle.steer_ratio)
+                   run.problem.vehicle.steer_ratio, mark_flags(run))
 
     def _at(self, q: str, times: np.ndarray) -> np.ndarray:
         times = np.asarray(times, dtype=float)
@@ -193,8 +256,27 @@ class RunContext:
                  windows: list[tuple[int, int]] | None = None) -> np.ndarray:
         return self._at(q, times)
 
+    def mark_length(self, wheel: str, offset: tuple[float, float], lo: float, hi: float,
+                    window: tuple[float, float], marked: bool = True) -> float:
+        """As :meth:`NodeContext.mark_length`, on the run's samples (the run held at its end)."""
+        if self.flags is None:
+            raise RuntimeError("this motion has no mark flags (a guessed motion, not a run)")
+        window = (max(window[0], 0.0), min(window[1], self.horizon_s))  # as the NLP's sub-step grid
+        t = np.union1d(self.t[(self.t > window[0]) & (self.t < window[1])], window)
+        u, v, r = (self._at(q, t) for q in ("u_mps", "v_mps", "r_radps"))
+        f = np.interp(t, self.t, self.flags[wheel])
+        g = (f if marked else 1 - f) * point_speed(NUMPY, u, v, r, offset)
+        C = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (g[1:] + g[:-1]))])
+        lo, hi = (float(np.clip(x, window[0], window[1])) for x in (lo, hi))
+        return float(np.interp(hi, t, C) - np.interp(lo, t, C))
+
     def end(self, q: str) -> float:
         return float(self._at(q, np.array([self.horizon_s]))[0])
 
     def decision(self, name: str) -> float:
         return self._decisions[name]
+
+
+def mark_flags(run: Any) -> dict[str, np.ndarray]:
+    """A simulation result's mark flags (0 or 1 in the exact model) by wheel."""
+    return {w: np.asarray(run.output(f"mark_{w}"), dtype=float) for w in WHEELS}

@@ -120,21 +120,27 @@ def _fitted_speed(case: Case, init: Any, sim: Any) -> float:
         return evidence_misfit(case, res)
 
     lo_f, hi_f, runs = SPEED_SEARCH
-    a, b = max(0.5, lo_f * init.speed_mps), min(90.0, hi_f * init.speed_mps)
+    best, f_best = _golden(misfit, lo_f * init.speed_mps, hi_f * init.speed_mps, runs)
+    return best if math.isfinite(f_best) else float(init.speed_mps)
+
+
+def _golden(f: Callable[[float], float], a: float, b: float, runs: int) -> tuple[float, float]:
+    """Golden-section search of ``f`` over the speeds ``[a, b]`` (m/s, kept within 0.5 to 90) in ``runs``
+    evaluations: the best point and its value."""
+    a, b = max(0.5, a), min(90.0, b)
     r = (math.sqrt(5) - 1) / 2
     c, d = b - r * (b - a), a + r * (b - a)
-    fc, fd = misfit(c), misfit(d)
+    fc, fd = f(c), f(d)
     for _ in range(runs - 2):
         if fc <= fd:
             b, d, fd = d, c, fc
             c = b - r * (b - a)
-            fc = misfit(c)
+            fc = f(c)
         else:
             a, c, fc = c, d, fd
             d = a + r * (b - a)
-            fd = misfit(d)
-    best = c if fc <= fd else d
-    return float(best) if math.isfinite(min(fc, fd)) else float(init.speed_mps)
+            fd = f(d)
+    return (float(c), fc) if fc <= fd else (float(d), fd)
 
 
 def control_guess(case: Case, prof: Profile, states: dict[str, np.ndarray], times: np.ndarray) -> np.ndarray:
@@ -347,6 +353,54 @@ def _refine(score: Callable[[_Hypothesis], float], hyp: _Hypothesis, misfit: flo
     return best, misfit
 
 
+def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Profile], states: dict[str, np.ndarray],
+                     controls: np.ndarray, nodes: np.ndarray) -> list[tuple[dict[str, np.ndarray], np.ndarray]] | None:
+    """Where a brake (lock-up) profile is unknown and the evidence holds skid marks: the starts of the
+    reading that the wheels which marked were locked from where their marks begin, and of the guess
+    itself, the better fitting first (:func:`evidence_misfit`); None without a skid mark.
+
+    The hypothesis locks the profiles that drive a marking wheel (the others stay off) when the
+    guessed motion's wheel passes the earliest mark's first survey point, and is refined as the
+    loss-of-control hypotheses are (:func:`_refine`: the onset, the initial speed and heading)."""
+    from .evidence import TireMark
+
+    marks = [t for t in case.evidence.terms if isinstance(t, TireMark) and t.mark_kind == "skid" and t.chosen_wheel]
+    if not marks:
+        return None
+    t_lock = min(m.starts(guess_context(case, states, nodes))[m._times()[0]] for m in marks)
+    wheels = {m.chosen_wheel for m in marks}
+    levels = tuple(float(any(f.partition("_")[2] in wheels for f in p.inputs)) for p in brakes)
+    steer = next((p for p in profiles if p.name == "steer"), None)
+    x0 = {k: float(v[0]) for k, v in states.items()}
+    init = replace(case.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
+                   speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
+    names = [p.name for p in profiles]
+
+    def run(h: _Hypothesis) -> object | None:
+        return _run(case, profiles, h.tables(steer, brakes),
+                    replace(init, speed_mps=max(init.speed_mps + h.dv, 0.5), heading_rad=init.heading_rad + h.dpsi))
+
+    def score(h: _Hypothesis) -> float:
+        res = run(h)
+        return evidence_misfit(case, res) if res is not None else math.inf
+
+    lag = 0.1
+    hyp = _Hypothesis(0.0, max(t_lock - lag, 0.0), levels, (lag,) * len(brakes))
+    best, misfit = _refine(score, hyp, score(hyp))
+    res = run(best) if math.isfinite(misfit) else None
+    if res is None:
+        return None
+    out = {f: np.interp(nodes, res.time_s, res.state(f)) for f in STATES.fields}
+    out["a_long"] = np.gradient(out["u_mps"], nodes)
+    tables = best.tables(steer, brakes)
+    C = np.stack([np.clip(tables[n](nodes), p.lower, p.upper) if n in tables else controls[j]
+                  for j, (n, p) in enumerate(zip(names, profiles))])
+    base = _run(case, profiles, {n: Table(tuple(nodes), tuple(controls[j])) for j, n in enumerate(names)},
+                replace(init, yaw_rate_radps=x0["r_radps"]))
+    base_misfit = evidence_misfit(case, base) if base is not None else math.inf
+    return [(out, C), (states, controls)] if misfit < base_misfit else [(states, controls), (out, C)]
+
+
 def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
                       controls: np.ndarray, nodes: np.ndarray
                       ) -> list[tuple[dict[str, np.ndarray], np.ndarray]]:
@@ -368,6 +422,9 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     names = [p.name for p in profiles]
     brakes = [p for p in profiles if p.name.startswith("brake") and p.unit == "1"]
     steer = next((p for p in profiles if p.name == "steer"), None)
+    skid = _skid_mark_start(case, profiles, brakes, states, controls, nodes) if brakes else None
+    if skid is not None:
+        return skid
     if not brakes or case.evidence.first(Track) is None:
         return [(states, controls)]
     veh = case.vehicle

@@ -23,7 +23,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..layout import INPUTS
-from .interval import NX, IntervalLayout, PATH_OUTPUTS, substep_functions
+from .interval import NX, IntervalLayout, substep_functions
 
 
 SPLIT_DECISIONS = 12
@@ -61,7 +61,7 @@ def substep_hessian(lay: IntervalLayout, cols: tuple[int, ...] | None = None) ->
     c0, c1, theta = ca.SX.sym("c0", nc), ca.SX.sym("c1", nc), ca.SX.sym("theta", nth)
     uf0, uf1 = ca.SX.sym("uf0", len(INPUTS)), ca.SX.sym("uf1", len(INPUTS))
     pfix, dt, s0, s1 = ca.SX.sym("pfix", sub.numel_in(6)), ca.SX.sym("dt"), ca.SX.sym("s0"), ca.SX.sym("s1")
-    lam, mu = ca.SX.sym("lam", NX), ca.SX.sym("mu", len(PATH_OUTPUTS))
+    lam, mu = ca.SX.sym("lam", NX), ca.SX.sym("mu", len(lay.outputs))
     xn, z = sub(x, c0, c1, theta, uf0, uf1, pfix, dt, s0, s1)
     L = ca.dot(lam, xn) + ca.dot(mu, z)
     v = ca.vertcat(x, c0, c1, theta)
@@ -81,7 +81,7 @@ def _data_symbols(lay: IntervalLayout, n_pfix: int) -> tuple[ca.MX, ...]:
     nc, M = lay.n_controls, lay.substeps
     return (ca.MX.sym("c0", nc), ca.MX.sym("c1", nc), ca.MX.sym("theta", len(lay.theta)),
             ca.MX.sym("ufix", len(INPUTS), M + 1), ca.MX.sym("pfix", n_pfix), ca.MX.sym("h"),
-            ca.MX.sym("lam", NX), ca.MX.sym("mu", len(PATH_OUTPUTS), M))
+            ca.MX.sym("lam", NX), ca.MX.sym("mu", len(lay.outputs), M))
 
 
 def hessian_core(lay: IntervalLayout, part: int = 0, parts: int = 1) -> ca.Function:

@@ -4,7 +4,8 @@
 ``F(x, u0, u1, p, dt)`` that :func:`edsvs_opt.simulate` runs, ``M`` times with ``dt = h / M``, the inputs
 ``u = A c(s) + ufix`` at the interval fraction ``s`` (linear: ``c0 + (c1 - c0) s``; held: ``c0``, ramping
 to the next node's value over the last sub-step, so a time table replays exactly). ``X_sub`` are the
-states at the sub-step starts, ``Z_sub`` the wheel loads and roll/pitch there (path constraints).
+states at the sub-step starts, ``Z_sub`` the wheel loads and roll/pitch there (path constraints), and the mark flags of the wheels
+whose marks are evidence (:attr:`IntervalLayout.outputs`).
 
 Two small Functions do the work of one sub-step: ``sub`` (the step with the inputs formed from the
 controls) and ``sub_sens`` (the step and its forward sensitivities: given ``S = dx/dd`` for the
@@ -17,7 +18,7 @@ the library as ``Phi``'s Jacobian, so the multiple-shooting NLP never differenti
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -42,12 +43,19 @@ class IntervalLayout:
     control_map: tuple[tuple[float, ...], ...]  # INPUTS x controls matrix A, row-major
     linear: bool
     theta: tuple[str, ...]  # parameter-vector fields that are unknowns (e.g. 'friction_factor')
+    marks: tuple[str, ...] = ()  # wheels whose mark flag the evidence reads (outputs after PATH_OUTPUTS)
 
     @property
     def key(self) -> str:
         a = hash(self.control_map) & 0xFFFFFFFF
+        marks = f"_k{''.join(self.marks)}" if self.marks else ""
         return (f"{self.structure.key}_m{self.substeps}_c{self.n_controls}_{'lin' if self.linear else 'const'}_"
-                f"a{a:08x}_t{'_'.join(self.theta) or 'none'}").replace("-", "_")
+                f"a{a:08x}_t{'_'.join(self.theta) or 'none'}{marks}").replace("-", "_")
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        """The rows of ``Z_sub``: the path outputs, then the mark flags of :attr:`marks` (smooth, 0..1)."""
+        return PATH_OUTPUTS + tuple(f"mark_{w}" for w in self.marks)
 
     @property
     def n_decision(self) -> int:
@@ -78,7 +86,7 @@ def substep_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
         return ca.mtimes(A, c0 + (c1 - c0) * s) + uf if nc else uf
 
     xn, y = step(x, u_at(s0, uf0), u_at(s1, uf1), p, dt)
-    z = y[[STEP_OUTPUTS.index(n) for n in PATH_OUTPUTS]]
+    z = y[[STEP_OUTPUTS.index(n) for n in lay.outputs]]
     data = [uf0, uf1, pfix, dt, s0, s1]
     names = ["uf0", "uf1", "pfix", "dt", "s0", "s1"]
     sub = ca.Function("sub", [x, c0, c1, theta, *data], ca.cse([xn, z]),
@@ -155,16 +163,19 @@ def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Fun
     symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
     from .hessian import hessian_core, hessian_function, hessian_parts
 
+    # the Hessian weighs the path outputs only (mark flags enter the objective by Gauss-Newton), so it
+    # is the layout's without marks, and shares that layout's libraries
+    lay_h = replace(lay, marks=())
     if not compile:
-        return interval_functions(lay)[0], hessian_function(lay), False
+        return interval_functions(lay)[0], hessian_function(lay_h), False
     # the forward sub-step is exported from the interval library and serves the Hessian's forward pass;
     # the Hessian's backward pass, a large one split by columns, in libraries compiled side by side
-    parts = hessian_parts(lay)
+    parts = hessian_parts(lay_h)
     built = compiled_many([
         (f"phi_{lay.key}", ["phi", "jac_phi", "sub_sens"],
          lambda: [*interval_functions(lay), substep_functions(lay)[1]], INTERVAL_CFLAGS),
-        *[(f"hess{k}of{parts}_{lay.key}", ["hess_core"], (lambda k=k: [hessian_core(lay, k, parts)]),
+        *[(f"hess{k}of{parts}_{lay_h.key}", ["hess_core"], (lambda k=k: [hessian_core(lay_h, k, parts)]),
            INTERVAL_CFLAGS) for k in range(parts)]])
     (funcs, lib), cores = built[0], built[1:]
-    hess = hessian_function(lay, sub_sens=funcs[2], cores=tuple(fs[0] for fs, _ in cores))
+    hess = hessian_function(lay_h, sub_sens=funcs[2], cores=tuple(fs[0] for fs, _ in cores))
     return funcs[0], hess, lib is not None and all(clib is not None for _, clib in cores)

@@ -12,7 +12,7 @@ import numpy as np
 from ..layout import INPUTS
 from ..units import DISPLAY
 from ..results import _atomic_write
-from .context import IX, RunContext
+from .context import IX, RunContext, mark_flags
 from .uncertainty import Z95
 
 
@@ -225,13 +225,16 @@ class Reconstruction:
         return RunContext.of_run(self.replay, self.decision_values(), self.case.settings.horizon_s)
 
     def fit_context(self) -> RunContext:
-        """The shooting solution on the sub-step grid as a :class:`~.context.RunContext`."""
+        """The shooting solution on the sub-step grid as a :class:`~.context.RunContext` (with the exact
+        replay's mark flags)."""
         S = np.asarray(self.substates, dtype=float)
         t = self.substep_times_s
         steer = self.replay_problem.driver.values_at(t)[:, INPUTS.index("steer_rad")] \
             if self.replay_problem is not None else None
+        flags = None if self.replay is None else \
+            {w: np.interp(t, self.replay.time_s, f) for w, f in mark_flags(self.replay).items()}
         return RunContext(t, {f: S[IX[f]] for f in IX}, self.decision_values(), self.case.settings.horizon_s, steer,
-                          self.case.vehicle.steer_ratio)
+                          self.case.vehicle.steer_ratio, flags)
 
     def replay_max_deviation_m(self) -> float:
         """Largest distance between the exact replay's and the observed positions (every term's), m."""

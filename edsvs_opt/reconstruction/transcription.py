@@ -26,7 +26,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..layout import INPUTS, STATES
+from ..layout import INPUTS, STATES, WHEELS
 from ..model import ModelStructure
 from ..simulate import ROLL_PITCH_LIMIT_RAD
 from .case import Case
@@ -66,8 +66,10 @@ class Transcription:
                                                load_iterations=rec.load_iterations, corrector_iterations=1)
         nc = len(self.profiles)
         self.nc_nodes = self.N + 1
+        self.flag_spans = pr.evidence.flag_spans(rec)
+        self.mark_wheels = tuple(w for w in WHEELS if any(s[0] == w for s in self.flag_spans))
         lay = IntervalLayout(self.structure, self.M, nc, tuple(map(tuple, control_map(self.profiles))), self.linear,
-                             self.theta)
+                             self.theta, self.mark_wheels)
         self.phi, self.hess_phi, self.phi_compiled = compiled_interval(lay, self.compile)
         self._build()
         self.build_time_s = time.perf_counter() - t0
@@ -131,9 +133,10 @@ class Transcription:
         for j in range(nc):
             if A[isteer, j]:
                 steer = steer + A[isteer, j] * C[j, :]
+        zf, Zf, flags = self._flag_symbols(X, c0, c1, th_rep, ublocks, pfix, h)
         ctx = NodeContext(X, self.node_times, {d.name: D[k] for k, d in enumerate(self.decisions)}, steer,
-                          pr.vehicle.steer_ratio)
-        res, obs_parts = [], []
+                          pr.vehicle.steer_ratio, flags, h / M)
+        res, obs_parts, flagged = [], [], []
         self.observations = pr.evidence.observations(rec)
         predicted = {}
         for term in pr.evidence.terms:
@@ -143,15 +146,26 @@ class Transcription:
             d = predicted[ob.name] - o
             res.append((wrap(ca, d) if ob.angle else d) / sg)
             obs_parts.extend([o, sg])
+            flagged.append(zf.numel() > 0 and ca.depends_on(predicted[ob.name], zf))
         # input-rate prior: integral of (dc/dt / scale)^2 dt / PRIOR_TIME_S, one row per interval and profile
         reg = []
         for j, prof in enumerate(self.profiles):
             d = (C[j, 1:] - C[j, :-1]) / (h * prof.rate_scale) * math.sqrt(h / PRIOR_TIME_S)
             reg.append(d.T)
         r_reg = ca.vertcat(*reg) if reg else ca.MX(0, 1)
-        r_ev = ca.vertcat(*res)
-        self.n_evidence = r_ev.numel()
-        r = ca.vertcat(r_ev, r_reg)
+        r_ev_z = ca.vertcat(*res)  # of the mark flags' symbols zf (where marks read flags)
+        self.n_evidence = r_ev_z.numel()
+        r = ca.vertcat(r_ev_z, r_reg)
+        # the residuals that read flags (a mark's ends), with the flags the intervals' own: in the
+        # objective, and in the Hessian by Gauss-Newton alone (their curvature times their residual,
+        # small where they are met, is left out; the Hessian then weighs no flag)
+        r_plain = ca.vertcat(*[e for e, fl in zip(res, flagged) if not fl], r_reg)
+        r_flag = ca.vertcat(*[e for e, fl in zip(res, flagged) if fl]) if any(flagged) else ca.MX(0, 1)
+        if zf.numel():
+            free = self._free_symbols(r, (ws, zf))
+            r_of_z = ca.Function("r_of_z", [ws, zf, *free], [r, r_flag])
+            r, r_flag = r_of_z(ws, Zf, *free)
+        r_ev = r[:self.n_evidence]
 
         # initial-state conditions (states not named as unknowns stay at the problem's values)
         x0 = X[:, 0]
@@ -178,7 +192,7 @@ class Transcription:
         g_path = [ca.vec(Z_sub[:4, :]) / weight]
         self.sloped = pr.surface.sloped
         if self.sloped:
-            g_path.append(ca.vec(Z_sub[4:, :]))
+            g_path.append(ca.vec(Z_sub[4:6, :]))
         g_path = ca.vertcat(*g_path)
         # a bound on an unknown initial sideslip bounds atan2(v0, u0), a constraint, not a box
         self.slip_bounds = rec.bounds.get("initial_sideslip") if "initial_sideslip" in rec.unknowns else None
@@ -198,9 +212,13 @@ class Transcription:
             # the objective and the small constraints by CasADi's AD, the intervals by hess_phi
             k_init = self.n_gap
             k_slip = self.n_gap + self.n_init + self.n_path
-            L_rest = lam_f * f + ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + \
+            f_plain = 0.5 * ca.sumsqr(r_plain) if r_flag.numel() else f
+            L_rest = lam_f * f_plain + ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + \
                 ca.dot(lam_g[k_slip:], g_slip)
             H_rest = ca.hessian(L_rest, ws)[0]
+            if r_flag.numel():
+                J_flag = ca.jacobian(r_flag, ws)
+                H_rest = H_rest + lam_f * ca.mtimes(J_flag.T, J_flag)
             lam_end = ca.reshape(lam_g[:self.n_gap], NX, N) / sx[:, 1:]
             k_path = self.n_gap + self.n_init
             mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
@@ -240,6 +258,30 @@ class Transcription:
         self.f_derived = ca.Function("derived", [ws, params], [q, ca.jacobian(q, ws)])
         self.f_jac = ca.Function("residual_jacobian", [ws, params], [J, ca.jacobian(g, ws), g])
         self.f_traj = ca.Function("trajectory", [ws, params], [S, gaps, Z_sub])
+
+    @staticmethod
+    def _free_symbols(expr: Any, but: tuple[Any, ...]) -> list[Any]:
+        """The symbols ``expr`` depends on other than ``but``'s."""
+        return [v for v in ca.symvar(expr) if not any(ca.is_equal(v, b) for b in but)]
+
+    def _flag_symbols(self, X: Any, c0: Any, c1: Any, th_rep: Any, ublocks: Any, pfix: Any,
+                      h: float) -> tuple[Any, Any, dict[str, tuple[Any, list[int]]]]:
+        """The mark flags the terms read (:meth:`~.evidence.Term.flag_spans`): symbols ``zf`` (wheels x
+        sub-steps of the intervals the spans touch), their values ``Zf`` from the interval Function on
+        those intervals alone (so that only they enter the flags' derivatives), and by wheel its row of
+        ``zf`` and the sub-step numbers of its columns."""
+        N, M = self.N, self.M
+        if not self.mark_wheels:
+            return ca.MX(0, 0), ca.MX(0, 0), {}
+        sel = sorted({k for _, t0, t1 in self.flag_spans
+                      for k in range(max(0, int(t0 / h + 1e-9) - 1), min(N, int(math.ceil(t1 / h - 1e-9)) + 1))})
+        _, _, Z = self.phi.map(len(sel))(X[:, sel], c0[:, sel], c1[:, sel], th_rep[:, :len(sel)],
+                                         ca.horzcat(*[ublocks[:, k * (M + 1):(k + 1) * (M + 1)] for k in sel]), pfix, h)
+        n_path = self.phi.size1_out(2) - len(self.mark_wheels)
+        zf = ca.MX.sym("zf", len(self.mark_wheels), len(sel) * M)
+        cols = [k * M + j for k in sel for j in range(M)]
+        flags = {w: (zf[a, :], cols) for a, w in enumerate(self.mark_wheels)}
+        return zf, Z[n_path:, :], flags
 
     def _decision_selection(self, nd: int) -> ca.DM:
         """Sparse 0/1 matrix (N nd x n_w): row ``k nd + a`` picks entry ``a`` of interval k's decision

@@ -274,6 +274,27 @@ CASES = (
         marks=MarksSpec(wheels=("lf", "rr"), spacing_m=1.0, sigma_m=0.03, wheel_as=("lf", "unknown")),
         expect_termination="at_rest",
     ),
+    Case(
+        name="skid_onset",
+        title="Skid marks with an unknown braking onset",
+        description=("BMW 320i at 45 mph, straight; the driver brakes at 0.9 s, the lock-up demand rising to 100 % "
+                     "on all four wheels by 1.1 s, and the car slides to rest. Evidence: a roadside camera's CG "
+                     "track at 10 Hz over the first 0.8 s, before the braking (10 cm); the skid marks of the left "
+                     "front and right rear wheels, surveyed every 1 m (3 cm); the rest position and heading (10 cm, 2 deg). Unknown: initial speed, "
+                     "pose and yaw rate, the brake (all wheels, its onset and level); steer known (straight)."),
+        seed=20240108,
+        prior_offset_mph=-8.0,
+        unknowns=("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "brake"),
+        substeps=5,
+        interval_s=0.05,
+        horizon_s=None,
+        brake_groups="all",
+        track=TrackSpec(rate_hz=10.0, until_s=0.8, sigma_m=0.10, point="cg",
+                        source="roadside camera, 10 Hz, CG, before the braking"),
+        rest=RestSpec(sigma_m=0.1, sigma_heading_deg=2.0),
+        marks=MarksSpec(wheels=("lf", "rr"), spacing_m=1.0, sigma_m=0.03),
+        expect_termination="at_rest",
+    ),
 )
 
 

@@ -171,6 +171,11 @@ class Term:
         ``'throttle'``) at 0 (an EDR's brake switch reading off); default none."""
         return {}
 
+    def flag_spans(self, settings: Any) -> list[tuple[str, float, float]]:
+        """``(wheel, t0, t1)``: the spans of model time (s) over which :meth:`predict` reads a wheel's mark
+        flag (``ctx.mark_length``); default none."""
+        return []
+
     def predict(self, ctx: Any) -> dict[str, Any]:
         """Model value of each channel of :meth:`observations`, by name (a column of CasADi or numpy
         values, as long as the channel)."""
@@ -237,6 +242,10 @@ class Evidence:
         for t in self.terms:
             out |= t.starts(ctx)
         return out
+
+    def flag_spans(self, settings: Any) -> list[tuple[str, float, float]]:
+        """Every term's :meth:`Term.flag_spans`."""
+        return [s for t in self.terms for s in t.flag_spans(settings)]
 
     def resolved(self, vehicle: Any, guess: Any, nodes: np.ndarray) -> "Evidence":
         """The terms with their pre-solve choices made (:meth:`Term.resolved`)."""

@@ -36,6 +36,8 @@ WHEEL_CHOICES = {**{w: (w,) for w in WHEELS}, "any front": ("lf", "rf"), "any re
                  "unknown": WHEELS}
 """``wheel`` values and the wheels each allows."""
 MARK_KINDS = ("skid", "yaw")
+ENDS_WINDOW_S = 0.5
+"""How long before a mark's surveyed start and after its end a model mark counts against the survey, s."""
 WINDOW_S = 0.25
 """A survey point's path time is sought within this time either side of its guessed time (and its
 residual depends on the shooting nodes there only, which keeps the NLP's derivatives sparse: the skid
@@ -59,6 +61,15 @@ class TireMark(Term):
         ``kind`` in the file.
     label : str
         The mark's name in reports and channel names (``mark1``, ...).
+    ends : bool
+        The surveyed start and end are where the wheel began and stopped leaving a mark (``ends`` in the
+        file; false for a mark surveyed in part): three residuals of length, m, each of sigma
+        ``sigma_ends_m``: the ground the wheel covered with its mark flag on in the
+        :data:`ENDS_WINDOW_S` before the first survey point, with it off between the first and last
+        point, and with it on in the :data:`ENDS_WINDOW_S` after the last (zero at rest).
+    sigma_ends_m : float
+        ``sigma_ends`` in the file: how sharply the survey places the mark's ends (a skid mark begins
+        faint), m.
     wheel_offset_m : (float, float) or None
         The chosen wheel's centre (forward, right of the CG), m; set by :meth:`resolved`.
     chosen_wheel : str or None
@@ -77,6 +88,8 @@ class TireMark(Term):
     chosen_wheel: str | None = None
     windows: tuple[tuple[int, int], ...] | None = None
     interval_s: float = 0.0  # the shooting interval the windows count in, s
+    ends: bool = False
+    sigma_ends_m: float = 0.5
 
     kind: ClassVar[str] = "marks"
     positional: ClassVar[bool] = True
@@ -95,6 +108,7 @@ class TireMark(Term):
             raise InputError(f"{name}: survey point {int(np.flatnonzero(bad)[0])} is not finite; every point needs "
                              f"x and y", field=name)
         check_sigma(self.sigma_m, f"{name}.sigma")
+        check_sigma(self.sigma_ends_m, f"{name}.sigma_ends")
         if self.wheel not in WHEEL_CHOICES:
             raise InputError(f"{name}.wheel = {self.wheel!r}: expected one of {', '.join(map(repr, WHEEL_CHOICES))}",
                              field=f"{name}.wheel")
@@ -148,7 +162,40 @@ class TireMark(Term):
     def observations(self, settings: Any) -> list[Observation]:
         t = np.full(self.n, np.nan)  # no times: the fitted path times are decisions
         s = np.full(self.n, self.sigma_m)
-        return [Observation(f"{self.label}_x", t, self.x_m, s, "m"), Observation(f"{self.label}_y", t, self.y_m, s, "m")]
+        out = [Observation(f"{self.label}_x", t, self.x_m, s, "m"), Observation(f"{self.label}_y", t, self.y_m, s, "m")]
+        if self.ends:
+            out.append(Observation(f"{self.label}_ends", np.full(3, np.nan), np.zeros(3), np.full(3, self.sigma_ends_m),
+                                   "m"))
+        return out
+
+    def _ends_windows(self, horizon_s: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where the first and the last survey point's path times may lie, s (their windows once
+        :meth:`resolved`, else the horizon)."""
+        if self.windows is None:
+            return (0.0, horizon_s), (0.0, horizon_s)
+        h = self.interval_s
+        return (self.windows[0][0] * h, self.windows[0][1] * h), (self.windows[-1][0] * h, self.windows[-1][1] * h)
+
+    def flag_spans(self, settings: Any) -> list[tuple[str, float, float]]:
+        if not self.ends:
+            return []
+        (a, _), (_, b) = self._ends_windows(settings.horizon_s)
+        return [(self._wheel(), max(0.0, a - ENDS_WINDOW_S), min(settings.horizon_s, b + ENDS_WINDOW_S))]
+
+    def _wheel(self) -> str:
+        if self.chosen_wheel is None:
+            raise RuntimeError(f"mark {self.label}: wheel not resolved (TireMark.resolved)")
+        return self.chosen_wheel
+
+    def _ends(self, ctx: Any) -> Any:
+        """The three lengths of :attr:`ends` on ``ctx``, m."""
+        (a0, b0), (a1, b1) = self._ends_windows(ctx.horizon_s)
+        names = self._times()
+        t0, t1 = ctx.decision(names[0]), ctx.decision(names[-1])
+        w, off, W = self._wheel(), self._offset(), ENDS_WINDOW_S
+        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)),
+                             ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False),
+                             ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
 
     def decisions(self, settings: Any) -> list[Decision]:
         T = settings.horizon_s
@@ -178,7 +225,10 @@ class TireMark(Term):
         w = list(self.windows) if self.windows is not None else None
         x, y = body_point(ctx.m, *(ctx.value_at(q, tj, smooth=True, windows=w) for q in ("x_m", "y_m", "psi_rad")),
                           self._offset())
-        return {f"{self.label}_x": x, f"{self.label}_y": y}
+        out = {f"{self.label}_x": x, f"{self.label}_y": y}
+        if self.ends:
+            out[f"{self.label}_ends"] = self._ends(ctx)
+        return out
 
     def derived(self, ctx: Any) -> dict[str, tuple[Any, str]]:
         """The speed where the mark begins (at the first survey point's path time), with its interval:
@@ -197,13 +247,18 @@ class TireMark(Term):
 
     def report(self, fit: Any, case: Any, derived: dict | None = None) -> dict:
         """The wheel, when the wheel passed the mark's ends, the reconstructed speed there, the distance
-        of the survey points to the fitted wheel path; for a yaw mark also the critical-speed estimate
+        of the survey points to the fitted wheel path; with :attr:`ends`, the exact replay's marks against
+        the survey (the three lengths, m: where they are far above ``sigma_ends`` the model's mark
+        begins or ends elsewhere than the surveyed one); for a yaw mark also the critical-speed estimate
         (friction: the tires' mean peak coefficient times the surface's friction factor)."""
         t0, t1 = (fit.decision(k) for k in (self._times()[0], self._times()[-1]))
         d = self.deviation(fit)
         out = {"wheel": self.chosen_wheel, "kind": self.mark_kind, "points": self.n, "start_time_s": t0,
                "end_time_s": t1, "speed_at_start_mps": float(fit.value("speed_mps", np.array([t0]))[0]),
                "rms_distance_m": float(np.sqrt(np.mean(d**2)))}
+        if self.ends and fit.flags is not None:  # the exact replay's flags
+            before, gap, after = (float(v) for v in self._ends(fit))
+            out |= {"marked_before_start_m": before, "unmarked_within_m": gap, "marked_after_end_m": after}
         value, sd = (derived or {}).get(f"{self.label}_start_speed", (None, None))
         if value is not None:
             out["speed_at_start_mps"] = value
@@ -224,7 +279,7 @@ class TireMark(Term):
         return out
 
     def layout(self) -> str:
-        return f"{self.label},{self.n},{self.chosen_wheel},{self.mark_kind},{self.windows}"
+        return f"{self.label},{self.n},{self.chosen_wheel},{self.mark_kind},{self.windows},{self.ends}"
 
     def draw(self, ax: Any, scene: Any) -> list:
         f = scene.length[1]
@@ -258,6 +313,10 @@ def parse(sec: Section, base_dir: Path, settings: Any = None) -> TireMark:
                              f"{', '.join(map(repr, WHEEL_CHOICES))}", field=sec.key("wheel"))
     if sec.has("kind"):
         kw["mark_kind"] = sec.text("kind", choices=MARK_KINDS)
+    if sec.has("ends"):
+        kw["ends"] = sec.boolean("ends")
+    if sec.has("sigma_ends"):
+        kw["sigma_ends_m"] = sigma_value(sec, "sigma_ends", "length")
     sec.done()
     return made(f.path, TireMark, x, y, **kw)
 
