@@ -44,7 +44,7 @@ def test_unknown_wheel_is_the_one_whose_path_runs_through_the_mark():
     run = _straight_run()
     nodes = np.linspace(0.0, 2.0, 41)
     for wheel, allowed in (("rr", "unknown"), ("lf", "any front"), ("lr", "any rear")):
-        mark = _mark_of(run, veh.wheel_position_m(wheel), np.linspace(0.2, 1.5, 12), wheel=allowed)
+        mark = _mark_of(run, veh.wheel_position_m(wheel), np.linspace(0.2, 1.5, 12), wheel=allowed, ends=False)
         chosen = mark.resolved(veh, run, nodes)
         assert chosen.chosen_wheel == wheel
         assert chosen.wheel_offset_m == pytest.approx(veh.wheel_position_m(wheel))
@@ -143,6 +143,13 @@ def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
     assert marks == {"mark_1": "lf", "mark_2": "rr"}
     assert rec.summary()["marks"]["mark_2"]["wheel"] == "rr"
     assert rec.replay_max_deviation_m() < 0.25
+    # the marks' ends are evidence by default: the exact replay marks where the survey does (within a
+    # sub-step's travel)
+    assert rec.transcription.mark_wheels == ("lf", "rr")
+    step = rec.initial_speed_mps * rec.case.settings.interval_s / rec.case.settings.substeps
+    for label in ("mark_1", "mark_2"):
+        m = rec.summary()["marks"][label]
+        assert max(m["unmarked_within_m"], m["marked_before_start_m"], m["marked_after_end_m"]) < step
     # the speed where each mark begins (t = 0 here: the initial speed), with its own interval
     for label in ("mark_1", "mark_2"):
         m = rec.summary()["marks"][label]
@@ -216,21 +223,16 @@ def test_mark_ends_keys_and_their_errors(tmp_path):
         assert expected in str(e.value)
 
 
-def test_skid_twin_with_its_mark_ends_as_evidence_converges_and_the_replay_marks_where_surveyed(tmp_path):
-    """``ends = true``: the mark flags of the intervals enter the NLP; on the skid_to_rest twin (brake
-    known, locked from the mark's start) the solve converges to the same speed, and the exact replay
-    leaves its marks where surveyed (the three lengths within a sub-step's travel)."""
+def test_skid_twin_without_its_mark_ends_reads_no_flags(tmp_path):
+    """``ends = false`` (a mark surveyed in part): no flag in the NLP, the same speed as with them."""
     text = (FOLDER / "skid_to_rest.toml").read_text()
     for f in FOLDER.glob("skid_to_rest_mark_*.csv"):
         (tmp_path / f.name).write_text(f.read_text())
-    (tmp_path / "case.toml").write_text(text.replace('kind = "skid"', 'kind = "skid"\nends = true'))
+    (tmp_path / "case.toml").write_text(text.replace('kind = "skid"', 'kind = "skid"\nends = false'))
     truth = json.loads((FOLDER / "skid_to_rest_truth.json").read_text())
     rec = edsvs_opt.reconstruct(edsvs_opt.load_case(tmp_path / "case.toml"))
     assert rec.success, rec.messages
     lo, hi = rec.initial_speed_ci95_mps
     assert lo <= truth["initial_speed"]["mps"] <= hi
-    assert rec.transcription.mark_wheels == ("lf", "rr")
-    step = rec.initial_speed_mps * rec.case.settings.interval_s / rec.case.settings.substeps
-    for label in ("mark_1", "mark_2"):
-        m = rec.summary()["marks"][label]
-        assert m["unmarked_within_m"] < step and m["marked_before_start_m"] < step and m["marked_after_end_m"] < step
+    assert rec.transcription.mark_wheels == ()
+    assert "mark_1_ends" not in rec.summary()["residual_rms"]

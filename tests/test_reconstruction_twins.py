@@ -60,8 +60,9 @@ def test_smooth_twin_stays_at_rest_after_a_yaw_to_rest():
 def test_skid_marks_with_an_unknown_braking_onset():
     """skid_onset: a camera track before the braking, two skid marks and the rest pose; the brake
     (onset and level) unknown. The marks' start gives the start of the solve its lock-up (the
-    skid-mark hypothesis), and the truth's initial speed and the speed where the marks begin lie in
-    their 95 % intervals."""
+    skid-mark hypothesis) and, with their ends as evidence, pins when the wheels locked: the truth's
+    initial speed and the speed where the marks begin lie in their 95 % intervals, the latter
+    within 1 mph, and the brake is locked from where the marks begin to the rest."""
     from edsvs_opt.reconstruction.evidence import TireMark
 
     truth = json.loads((FOLDER / "skid_onset_truth.json").read_text())
@@ -77,7 +78,10 @@ def test_skid_marks_with_an_unknown_braking_onset():
         assert abs(m["start_time_s"] - t_mark) < 0.1, label
         a, b = m["speed_at_start_ci95_mps"]
         assert a <= speed_true <= b, (label, a, speed_true, b)
+        assert b - a < 2 * 0.44704  # the ends pin it: without them 95 % spans 6.5 mph here
     assert rec.replay_max_deviation_m() < 0.5
     assert {t.chosen_wheel for t in rec.case.evidence.terms if isinstance(t, TireMark)} == {"lf", "rr"}
-    # no braking where the track shows none (before 0.6 s)
-    assert rec.profile("brake")[rec.node_times_s < 0.6].max() < 0.05
+    # no braking where the track shows none (before 0.6 s); locked from the marks' start to the rest
+    brake, t = rec.profile("brake"), rec.node_times_s
+    assert brake[t < 0.6].max() < 0.05
+    assert brake[(t >= t_mark + 0.1) & (t <= truth["truth_simulation"]["termination_time_s"] - 0.3)].min() > 0.99

@@ -18,7 +18,7 @@ the library as ``Phi``'s Jacobian, so the multiple-shooting NLP never differenti
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -163,19 +163,16 @@ def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Fun
     symbolic). Uncompiled, CasADi differentiates the MX chain itself."""
     from .hessian import hessian_core, hessian_function, hessian_parts
 
-    # the Hessian weighs the path outputs only (mark flags enter the objective by Gauss-Newton), so it
-    # is the layout's without marks, and shares that layout's libraries
-    lay_h = replace(lay, marks=())
     if not compile:
-        return interval_functions(lay)[0], hessian_function(lay_h), False
+        return interval_functions(lay)[0], hessian_function(lay), False
     # the forward sub-step is exported from the interval library and serves the Hessian's forward pass;
     # the Hessian's backward pass, a large one split by columns, in libraries compiled side by side
-    parts = hessian_parts(lay_h)
+    parts = hessian_parts(lay)
     built = compiled_many([
         (f"phi_{lay.key}", ["phi", "jac_phi", "sub_sens"],
          lambda: [*interval_functions(lay), substep_functions(lay)[1]], INTERVAL_CFLAGS),
-        *[(f"hess{k}of{parts}_{lay_h.key}", ["hess_core"], (lambda k=k: [hessian_core(lay_h, k, parts)]),
+        *[(f"hess{k}of{parts}_{lay.key}", ["hess_core"], (lambda k=k: [hessian_core(lay, k, parts)]),
            INTERVAL_CFLAGS) for k in range(parts)]])
     (funcs, lib), cores = built[0], built[1:]
-    hess = hessian_function(lay_h, sub_sens=funcs[2], cores=tuple(fs[0] for fs, _ in cores))
+    hess = hessian_function(lay, sub_sens=funcs[2], cores=tuple(fs[0] for fs, _ in cores))
     return funcs[0], hess, lib is not None and all(clib is not None for _, clib in cores)

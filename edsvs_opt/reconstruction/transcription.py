@@ -156,15 +156,13 @@ class Transcription:
         r_ev_z = ca.vertcat(*res)  # of the mark flags' symbols zf (where marks read flags)
         self.n_evidence = r_ev_z.numel()
         r = ca.vertcat(r_ev_z, r_reg)
-        # the residuals that read flags (a mark's ends), with the flags the intervals' own: in the
-        # objective, and in the Hessian by Gauss-Newton alone (their curvature times their residual,
-        # small where they are met, is left out; the Hessian then weighs no flag)
+        # the residuals that read flags (a mark's ends), of the flags' symbols zf; the objective has them
+        # of the intervals' own flags Zf
         r_plain = ca.vertcat(*[e for e, fl in zip(res, flagged) if not fl], r_reg)
-        r_flag = ca.vertcat(*[e for e, fl in zip(res, flagged) if fl]) if any(flagged) else ca.MX(0, 1)
+        r_flag_z = ca.vertcat(*[e for e, fl in zip(res, flagged) if fl]) if any(flagged) else ca.MX(0, 1)
         if zf.numel():
             free = self._free_symbols(r, (ws, zf))
-            r_of_z = ca.Function("r_of_z", [ws, zf, *free], [r, r_flag])
-            r, r_flag = r_of_z(ws, Zf, *free)
+            r = ca.Function("r_of_z", [ws, zf, *free], [r])(ws, Zf, *free)
         r_ev = r[:self.n_evidence]
 
         # initial-state conditions (states not named as unknowns stay at the problem's values)
@@ -212,18 +210,20 @@ class Transcription:
             # the objective and the small constraints by CasADi's AD, the intervals by hess_phi
             k_init = self.n_gap
             k_slip = self.n_gap + self.n_init + self.n_path
-            f_plain = 0.5 * ca.sumsqr(r_plain) if r_flag.numel() else f
+            f_plain = 0.5 * ca.sumsqr(r_plain) if r_flag_z.numel() else f
             L_rest = lam_f * f_plain + ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + \
                 ca.dot(lam_g[k_slip:], g_slip)
             H_rest = ca.hessian(L_rest, ws)[0]
-            if r_flag.numel():
-                J_flag = ca.jacobian(r_flag, ws)
-                H_rest = H_rest + lam_f * ca.mtimes(J_flag.T, J_flag)
+            if r_flag_z.numel():
+                H_flag, dL_dz = self._flag_hessian(r_flag_z, ws, zf, Zf)
+                H_rest = H_rest + lam_f * H_flag
             lam_end = ca.reshape(lam_g[:self.n_gap], NX, N) / sx[:, 1:]
             k_path = self.n_gap + self.n_init
             mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
             mu.append(ca.reshape(lam_g[k_path + 4 * N * M:k_path + 6 * N * M], 2, N * M) if self.sloped
                       else ca.MX(2, N * M))
+            if r_flag_z.numel():  # the flags' own curvature: their weights on the sub-step grid
+                mu.append(lam_f * ca.mtimes(dL_dz, self._flag_grid))
             blocks = self.hess_phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end,
                                                              ca.vertcat(*mu))
             nd = NX + 2 * nc + len(self.theta)
@@ -259,6 +259,27 @@ class Transcription:
         self.f_jac = ca.Function("residual_jacobian", [ws, params], [J, ca.jacobian(g, ws), g])
         self.f_traj = ca.Function("trajectory", [ws, params], [S, gaps, Z_sub])
 
+    def _flag_hessian(self, r_z: Any, ws: Any, zf: Any, Zf: Any) -> tuple[Any, Any]:
+        """For ``phi(ws, z) = 0.5 ||r(ws, z)||^2`` at ``z = Zf(ws)``: its Hessian in ``ws`` through ``z`` to
+        first order, ``T^T H T`` with ``H`` the Hessian in ``(ws, z)`` and ``T = [I; dZf/dws]`` (from the
+        interval Jacobians), and ``d phi / d z``, the weights of the flags' own curvature that the
+        interval Hessians add (as a path output's multiplier)."""
+        free = self._free_symbols(r_z, (ws, zf))
+        # in scalar code (the residuals expanded), and as J^T J + sum_i r_i d^2 r_i: a residual reads
+        # hundreds of scalars, so the Hessian of the sum of squares itself is dense and slow to build
+        f_r = ca.Function("flag_residuals", [ws, zf, *free], [r_z]).expand()
+        sym = f_r.sx_in()
+        r, v = f_r(*sym), ca.vertcat(sym[0], ca.vec(sym[1]))
+        lam = ca.SX.sym("lam", r.numel())  # the residuals' values
+        J = ca.jacobian(r, v)
+        parts = ca.Function("flag_hessian", [*sym, lam], [r, J, ca.hessian(ca.dot(lam, r), v)[0],
+                                                         ca.mtimes(ca.jacobian(r, sym[1]).T, r)])
+        r_val = f_r(ws, Zf, *free)
+        _, J, Hc, dz = parts(ws, Zf, *free, r_val)
+        T = ca.vertcat(ca.MX(ca.DM.eye(self.n_w)), ca.jacobian(ca.vec(Zf), ws))
+        JT = ca.mtimes(J, T)
+        return ca.mtimes(JT.T, JT) + ca.mtimes([T.T, Hc, T]), ca.reshape(dz, zf.size1(), zf.size2())
+
     @staticmethod
     def _free_symbols(expr: Any, but: tuple[Any, ...]) -> list[Any]:
         """The symbols ``expr`` depends on other than ``but``'s."""
@@ -281,6 +302,7 @@ class Transcription:
         zf = ca.MX.sym("zf", len(self.mark_wheels), len(sel) * M)
         cols = [k * M + j for k in sel for j in range(M)]
         flags = {w: (zf[a, :], cols) for a, w in enumerate(self.mark_wheels)}
+        self._flag_grid = ca.DM(ca.Sparsity.triplet(len(cols), N * M, list(range(len(cols))), cols), 1.0)
         return zf, Z[n_path:, :], flags
 
     def _decision_selection(self, nd: int) -> ca.DM:

@@ -88,7 +88,7 @@ class TireMark(Term):
     chosen_wheel: str | None = None
     windows: tuple[tuple[int, int], ...] | None = None
     interval_s: float = 0.0  # the shooting interval the windows count in, s
-    ends: bool = False
+    ends: bool = True
     sigma_ends_m: float = 0.5
 
     kind: ClassVar[str] = "marks"
