@@ -367,7 +367,8 @@ def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Pro
     marks = [t for t in case.evidence.terms if isinstance(t, TireMark) and t.mark_kind == "skid" and t.chosen_wheel]
     if not marks:
         return None
-    t_lock = min(m.starts(guess_context(case, states, nodes))[m._times()[0]] for m in marks)
+    ctx = guess_context(case, states, nodes)
+    t_lock = min(m.span_s(m.starts(ctx))[0] for m in marks)
     wheels = {m.chosen_wheel for m in marks}
     levels = tuple(float(any(f.partition("_")[2] in wheels for f in p.inputs)) for p in brakes)
     steer = next((p for p in profiles if p.name == "steer"), None)

@@ -11,6 +11,11 @@ Which wheel left the mark may be known (``wheel = "lf"``), known by axle (``"any
 ``"any rear"``) or unknown (``"unknown"``): then the wheel whose guessed path lies closest to the
 mark is chosen before the solve (:meth:`TireMark.resolved`) and reported.
 
+The mark's surveyed start and end are where the wheel began and stopped marking (``ends``, on by
+default): the smooth twin's mark flag of the wheel, an output of the shooting interval at every
+sub-step, enters three residuals of ground length (:attr:`TireMark.ends`), through
+``ctx.mark_length``.
+
 A yaw mark (``kind = "yaw"``) also gets the practitioners' check: the critical-speed estimate
 ``v = sqrt(mu g R)`` from the mark's chord and middle ordinate
 (:func:`~edsvs_opt.critical_speed.yaw_mark_estimate`), reported next to the reconstructed speed at
