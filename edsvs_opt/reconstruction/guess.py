@@ -97,10 +97,7 @@ def prior_guess(case: Case, times: np.ndarray) -> dict[str, np.ndarray]:
         init = replace(init, speed_mps=float(first))
     elif track is None and "initial_speed" in case.settings.unknowns:
         init = replace(init, speed_mps=_fitted_speed(case, init, sim))
-    res = simulate(replace(case.problem, initial=init, simulation=sim))
-    out = {f: np.interp(times, res.time_s, res.state(f)) for f in STATES.fields}
-    out["a_long"] = np.gradient(out["u_mps"], times)
-    return out
+    return run_states(simulate(replace(case.problem, initial=init, simulation=sim)), times)
 
 
 SPEED_SEARCH = (0.5, 1.5, 24)
@@ -275,6 +272,30 @@ def _observation_count(case: Case) -> int:
     return max(sum(ob.n for ob in case.evidence.observations(case.settings) if not ob.condition), 1)
 
 
+def run_states(res: Any, times: np.ndarray) -> dict[str, np.ndarray]:
+    """A simulated run's states at ``times``, with its longitudinal acceleration ``a_long``."""
+    out = {f: np.interp(times, res.time_s, res.state(f)) for f in STATES.fields}
+    out["a_long"] = np.gradient(out["u_mps"], times)
+    return out
+
+
+def _hypothesis_init(case: Case, states: dict[str, np.ndarray]) -> tuple[Any, float]:
+    """The initial state hypotheses start from (the guess's, no yaw rate or sideslip), and the guess's
+    own initial yaw rate."""
+    x0 = {k: float(v[0]) for k, v in states.items()}
+    init = replace(case.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
+                   speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
+    return init, x0["r_radps"]
+
+
+def _guess_misfit(case: Case, profiles: tuple[Profile, ...], controls: np.ndarray, nodes: np.ndarray, init: Any,
+                  yaw_rate: float) -> float:
+    """The evidence misfit of the guess's own inputs, simulated from its initial state."""
+    res = _run(case, profiles, {p.name: Table(tuple(nodes), tuple(controls[j])) for j, p in enumerate(profiles)},
+               replace(init, yaw_rate_radps=yaw_rate))
+    return evidence_misfit(case, res) if res is not None else math.inf
+
+
 def _run(case: Case, profiles: tuple[Profile, ...], tables: dict[str, Table], init) -> object | None:
     """The exact model from ``init`` with the profiles' tables (``tables[profile.name]``), or None if the
     run leaves the model (lift-off, excessive roll)."""
@@ -372,10 +393,7 @@ def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Pro
     wheels = {m.chosen_wheel for m in marks}
     levels = tuple(float(any(f.partition("_")[2] in wheels for f in p.inputs)) for p in brakes)
     steer = next((p for p in profiles if p.name == "steer"), None)
-    x0 = {k: float(v[0]) for k, v in states.items()}
-    init = replace(case.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
-                   speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
-    names = [p.name for p in profiles]
+    init, yaw_rate = _hypothesis_init(case, states)
 
     def run(h: _Hypothesis) -> object | None:
         return _run(case, profiles, h.tables(steer, brakes),
@@ -391,15 +409,13 @@ def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Pro
     res = run(best) if math.isfinite(misfit) else None
     if res is None:
         return None
-    out = {f: np.interp(nodes, res.time_s, res.state(f)) for f in STATES.fields}
-    out["a_long"] = np.gradient(out["u_mps"], nodes)
     tables = best.tables(steer, brakes)
-    C = np.stack([np.clip(tables[n](nodes), p.lower, p.upper) if n in tables else controls[j]
-                  for j, (n, p) in enumerate(zip(names, profiles))])
-    base = _run(case, profiles, {n: Table(tuple(nodes), tuple(controls[j])) for j, n in enumerate(names)},
-                replace(init, yaw_rate_radps=x0["r_radps"]))
-    base_misfit = evidence_misfit(case, base) if base is not None else math.inf
-    return [(out, C), (states, controls)] if misfit < base_misfit else [(states, controls), (out, C)]
+    C = np.stack([np.clip(tables[p.name](nodes), p.lower, p.upper) if p.name in tables else controls[j]
+                  for j, p in enumerate(profiles)])
+    out = run_states(res, nodes)
+    if misfit < _guess_misfit(case, profiles, controls, nodes, init, yaw_rate):
+        return [(out, C), (states, controls)]
+    return [(states, controls), (out, C)]
 
 
 def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[str, np.ndarray],
@@ -433,12 +449,8 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     accel = np.hypot(states["a_long"], states["u_mps"] * states["r_radps"])
     if np.percentile(accel, 90) < FRICTION_LIMIT_SHARE * mu * G_MPS2:
         return [(states, controls)]
-    x0 = {k: float(v[0]) for k, v in states.items()}
-    init = replace(case.initial, x_m=x0["x_m"], y_m=x0["y_m"], heading_rad=x0["psi_rad"],
-                   speed_mps=max(x0["u_mps"], 0.5), yaw_rate_radps=0.0, sideslip_rad=0.0)
-    base = _run(case, profiles, {p.name: Table(tuple(nodes), tuple(controls[j])) for j, p in enumerate(profiles)},
-                replace(init, yaw_rate_radps=x0["r_radps"]))
-    base_misfit = evidence_misfit(case, base) if base is not None else math.inf
+    init, yaw_rate = _hypothesis_init(case, states)
+    base_misfit = _guess_misfit(case, profiles, controls, nodes, init, yaw_rate)
     runs: dict[_Hypothesis, object | None] = {}
 
     def run(h: _Hypothesis) -> object | None:
@@ -463,8 +475,7 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     if best is None or not best_misfit < base_misfit:
         return [(states, controls)]
     res, tables = run(best), best.tables(steer, brakes)
-    out = {f: np.interp(nodes, res.time_s, res.state(f)) for f in STATES.fields}
-    out["a_long"] = np.gradient(out["u_mps"], nodes)
+    out = run_states(res, nodes)
     C = np.stack([np.clip(tables.get(n, Table.constant(0.0))(nodes), p.lower, p.upper)
                   for n, p in zip(names, profiles)])
     chosen = (best_misfit < base_misfit * HYPOTHESIS_MARGIN

@@ -272,10 +272,9 @@ class Transcription:
         r, v = f_r(*sym), ca.vertcat(sym[0], ca.vec(sym[1]))
         lam = ca.SX.sym("lam", r.numel())  # the residuals' values
         J = ca.jacobian(r, v)
-        parts = ca.Function("flag_hessian", [*sym, lam], [r, J, ca.hessian(ca.dot(lam, r), v)[0],
+        parts = ca.Function("flag_hessian", [*sym, lam], [J, ca.hessian(ca.dot(lam, r), v)[0],
                                                          ca.mtimes(ca.jacobian(r, sym[1]).T, r)])
-        r_val = f_r(ws, Zf, *free)
-        _, J, Hc, dz = parts(ws, Zf, *free, r_val)
+        J, Hc, dz = parts(ws, Zf, *free, f_r(ws, Zf, *free))
         T = ca.vertcat(ca.MX(ca.DM.eye(self.n_w)), ca.jacobian(ca.vec(Zf), ws))
         JT = ca.mtimes(J, T)
         return ca.mtimes(JT.T, JT) + ca.mtimes([T.T, Hc, T]), ca.reshape(dz, zf.size1(), zf.size2())
