@@ -150,13 +150,15 @@ def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
     for label in ("mark_1", "mark_2"):
         m = rec.summary()["marks"][label]
         assert max(m["unmarked_within_m"], m["marked_before_start_m"], m["marked_after_end_m"]) < step
-    # the speed where each mark begins (t = 0 here: the initial speed), with its own interval
+    # the speed where each mark begins (the truth's at t = 0), with its own interval: tighter than the
+    # initial speed's, since the marks and the rest pin the slide from the marks' start, while where the
+    # motion starts is pinned by the marks' ends alone (sigma_ends)
     for label in ("mark_1", "mark_2"):
         m = rec.summary()["marks"][label]
         a, b = m["speed_at_start_ci95_mps"]
         assert a < m["speed_at_start_mps"] < b and a <= v <= b
         assert m["speed_at_start_mps"] == pytest.approx(rec.initial_speed_mps, abs=0.05)
-        assert b - a == pytest.approx(hi - lo, rel=0.2)
+        assert b - a < 0.5 * (hi - lo)
 
 
 def _flagged_run(speed=20.0, T=2.0, on_from=0.5, on_until=1.5):
@@ -236,3 +238,72 @@ def test_skid_twin_without_its_mark_ends_reads_no_flags(tmp_path):
     assert lo <= truth["initial_speed"]["mps"] <= hi
     assert rec.transcription.mark_wheels == ()
     assert "mark_1_ends" not in rec.summary()["residual_rms"]
+
+
+def _escort():
+    from edsvs_opt.loader import LIBRARY
+    return edsvs_opt.load_vehicle(LIBRARY / "ford_escort.toml")
+
+
+def test_marks_left_side_by_side_are_given_two_wheels_and_a_broken_mark_one():
+    """Two front marks of unknown wheel, the guess 1 m to the right of the truth: on its own each mark is
+    nearest the guess's left front wheel; as a set, left at the same time, they get lf and rf. Two
+    pieces of one wheel's mark, left one after the other, may share it."""
+    veh = _escort()
+    run, nodes = _straight_run(heading=0.0), np.linspace(0.0, 2.0, 41)
+    times = np.linspace(0.2, 1.5, 12)
+    lf, rf = (_mark_of(run, veh.wheel_position_m(w), times, wheel="any front", ends=False, label=w)
+              for w in ("lf", "rf"))
+    shifted = RunContext(run.t, {**run.states, "y_m": run.states["y_m"] + 1.0}, {}, run.horizon_s)
+    assert {m.resolved(veh, shifted, nodes).chosen_wheel for m in (lf, rf)} == {"lf"}
+    both = TireMark.resolved_together([lf, rf], veh, shifted, nodes)
+    assert [m.chosen_wheel for m in both] == ["lf", "rf"]
+    a, b = (_mark_of(run, veh.wheel_position_m("lf"), t, wheel="unknown", ends=False, label=k)
+            for t, k in ((np.linspace(0.1, 0.7, 6), "a"), (np.linspace(1.0, 1.8, 6), "b")))
+    assert [m.chosen_wheel for m in TireMark.resolved_together([a, b], veh, run, nodes)] == ["lf", "lf"]
+
+
+def test_distance_to_the_path_is_to_its_polyline_not_its_nearest_vertex():
+    """A point 0.3 m beside a straight path, between two of its samples: 0.3 m, and its path time the
+    time the wheel passed abreast of it."""
+    run = _straight_run(speed=20.0, T=2.0, heading=0.0)
+    mark = TireMark(np.array([10.0 + 0.0123, 20.0]), np.array([0.3, 0.3]), ends=False)
+    t, d = mark._nearest((0.0, 0.0), run)
+    np.testing.assert_allclose(d, 0.3, atol=1e-9)
+    np.testing.assert_allclose(t, [(10.0123) / 20.0, 1.0], atol=1e-9)
+
+
+def test_before_the_start_a_free_time_continues_the_first_interval_on_both_forms():
+    """Down to before_s before the start, the NLP's smooth interpolation and the run's go on along the
+    first interval's line; the derivative in t is continuous across the start."""
+    nodes = np.linspace(0.0, 1.0, 11)
+    vals = np.array([2.0, 3.0, 3.5, 3.6, 3.0, 2.0, 1.5, 1.0, 0.8, 0.5, 0.4])
+    X = ca.DM.zeros(7, 11)
+    X[0, :] = vals
+    t = ca.MX.sym("t", 3)
+    ctx = NodeContext(ca.MX(X), nodes, {})
+    y = ctx.value_at("x_m", t, smooth=True, windows=[(0, 4)] * 3, before_s=0.5)
+    probe = np.array([-0.4, -0.1, -0.02])
+    exact = ctx.value_at("x_m", t, windows=[(0, 4)] * 3, before_s=0.5)
+    got, rounded = (np.asarray(ca.Function("f", [t], [v])(probe)).ravel() for v in (exact, y))
+    np.testing.assert_allclose(got, 2.0 + probe * 10.0, atol=1e-12)
+    np.testing.assert_allclose(rounded, got, atol=3e-3)  # the rounded hinges' tails (none at the start)
+    d = np.diag(np.asarray(ca.Function("g", [t], [ca.jacobian(y, t)])(np.array([-1e-7, 1e-7, 0.02]))))
+    assert d[0] == pytest.approx(d[1], rel=1e-4) and d[0] == pytest.approx(10.0, rel=0.01)
+    run = RunContext(nodes, {"x_m": vals}, {}, 1.0)
+    np.testing.assert_allclose(run.value_at("x_m", probe, before_s=0.5), 2.0 + probe * 10.0, atol=1e-12)
+
+
+def test_a_first_point_behind_the_start_costs_its_unmarked_ground_as_one_ahead_its_marked_ground():
+    """Marking from t = 0 at 20 m/s: the fitted first path time 0.2 s after the start leaves 4 m marked
+    before the survey's start; 0.2 s before it, 4 m of unmarked ground: the first ends residual is +4
+    and -4 m, smooth through zero."""
+    veh = _escort()
+    run = _flagged_run(20.0, on_from=0.0, on_until=2.1)
+    mark = _mark_of(run, veh.wheel_position_m("lf"), np.linspace(0.3, 1.5, 8), wheel="lf").resolved(
+        veh, run, np.linspace(0.0, 2.0, 41))
+    names = [f"mark1_t{j}" for j in range(mark.n)]
+    for t0, want in ((0.2, 4.0), (-0.2, -4.0), (0.0, 0.0)):
+        ctx = RunContext(run.t, run.states, {**dict.fromkeys(names, 1.0), names[0]: t0, names[-1]: 1.5},
+                         run.horizon_s, flags=run.flags)
+        assert mark._ends(ctx)[0] == pytest.approx(want, abs=20.0 * 2.0 / 400)

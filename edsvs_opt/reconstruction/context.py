@@ -20,9 +20,10 @@ from ..tables import lerp_table
 
 IX = {f: STATES.index(f) for f in STATES.fields}
 
-CASADI = SimpleNamespace(cos=ca.cos, sin=ca.sin, atan2=ca.atan2, sqrt=ca.sqrt, vertcat=ca.vertcat)
+CASADI = SimpleNamespace(cos=ca.cos, sin=ca.sin, atan2=ca.atan2, sqrt=ca.sqrt, fmax=ca.fmax, fmin=ca.fmin,
+                         vertcat=ca.vertcat)
 """Operators of a term's formulas in the NLP."""
-NUMPY = SimpleNamespace(cos=np.cos, sin=np.sin, atan2=np.arctan2, sqrt=np.sqrt,
+NUMPY = SimpleNamespace(cos=np.cos, sin=np.sin, atan2=np.arctan2, sqrt=np.sqrt, fmax=np.fmax, fmin=np.fmin,
                         vertcat=lambda *a: np.concatenate([np.atleast_1d(np.asarray(x, dtype=float)) for x in a]))
 """The same operators on numbers."""
 
@@ -168,18 +169,23 @@ class NodeContext:
         return ca.mtimes(self._row(q), interp_matrix(self.nodes, np.asarray(times, dtype=float))).T
 
     def value_at(self, q: str, times: Any, smooth: bool = False,
-                 windows: list[tuple[int, int]] | None = None) -> Any:
+                 windows: list[tuple[int, int]] | None = None, before_s: float = 0.0) -> Any:
         """Quantity ``q`` at free (symbolic) ``times`` (a column), linear between nodes; with ``smooth``
         the hinges at the nodes are rounded over :data:`FREE_TIME_WIDTH` of an interval (C-infinity in
         the time, so a free time crossing a node keeps a continuous gradient). ``windows[i] = (k0, k1)``
         restricts time ``i`` to the nodes ``k0..k1`` (its bounds must keep it there): each residual then
-        depends on a few nodes, not on all."""
+        depends on a few nodes, not on all. Down to ``before_s`` before the start, ``q`` continues the
+        first interval's line (a node at ``-before_s``)."""
         row = self._row(q)
-        ops = Smooth(FREE_TIME_WIDTH * float(self.nodes[1] - self.nodes[0])) if smooth else EXACT
+        h = float(self.nodes[1] - self.nodes[0])
+        ops = Smooth(FREE_TIME_WIDTH * h) if smooth else EXACT
         out = []
         for i in range(times.numel()):
             k0, k1 = windows[i] if windows is not None else (0, len(self.nodes) - 1)
-            out.append(lerp_table(ops, times[i], list(self.nodes[k0:k1 + 1]), [row[k] for k in range(k0, k1 + 1)]))
+            at, vals = list(self.nodes[k0:k1 + 1]), [row[k] for k in range(k0, k1 + 1)]
+            if k0 == 0 and before_s > 0:
+                at, vals = [-before_s] + at, [row[0] - before_s / h * (row[1] - row[0])] + vals
+            out.append(lerp_table(ops, times[i], at, vals))
         return ca.vertcat(*out)
 
     def mark_length(self, wheel: str, offset: tuple[float, float], lo: Any, hi: Any, window: tuple[float, float],
@@ -253,8 +259,13 @@ class RunContext:
         return self._at(q, times)
 
     def value_at(self, q: str, times: np.ndarray, smooth: bool = False,
-                 windows: list[tuple[int, int]] | None = None) -> np.ndarray:
-        return self._at(q, times)
+                 windows: list[tuple[int, int]] | None = None, before_s: float = 0.0) -> np.ndarray:
+        times = np.asarray(times, dtype=float)
+        out = self._at(q, times)
+        if before_s > 0 and len(self.t) > 1:  # before the start: the first sample interval's line
+            slope = (self._at(q, self.t[1:2])[0] - self._at(q, self.t[:1])[0]) / (self.t[1] - self.t[0])
+            out = out + np.minimum(np.maximum(times, -before_s), 0.0) * slope
+        return out
 
     def mark_length(self, wheel: str, offset: tuple[float, float], lo: float, hi: float,
                     window: tuple[float, float], marked: bool = True) -> float:

@@ -157,6 +157,12 @@ class Term:
         left a mark, where to seek its path times. Default: itself."""
         return self
 
+    @classmethod
+    def resolved_together(cls, terms: list["Term"], vehicle: Any, guess: Any, nodes: np.ndarray) -> list["Term"]:
+        """``terms`` (all of this class, in the evidence's order) resolved as one set, for choices that
+        depend on each other (two marks side by side are two wheels). Default: each on its own."""
+        return [t.resolved(vehicle, guess, nodes) for t in terms]
+
     def starts(self, ctx: Any) -> dict[str, float]:
         """Start values of its decisions from a guessed motion ``ctx`` (default: the decisions' own)."""
         return {}
@@ -249,7 +255,12 @@ class Evidence:
 
     def resolved(self, vehicle: Any, guess: Any, nodes: np.ndarray) -> "Evidence":
         """The terms with their pre-solve choices made (:meth:`Term.resolved`)."""
-        return Evidence(tuple(t.resolved(vehicle, guess, nodes) for t in self.terms))
+        out = list(self.terms)
+        for cls in dict.fromkeys(type(t) for t in self.terms):
+            at = [i for i, t in enumerate(self.terms) if type(t) is cls]
+            for i, term in zip(at, cls.resolved_together([self.terms[i] for i in at], vehicle, guess, nodes)):
+                out[i] = term
+        return Evidence(tuple(out))
 
     def times(self) -> np.ndarray:
         """Every observation time on the model's clock (an EDR's at its nominal offset)."""

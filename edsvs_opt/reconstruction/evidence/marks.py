@@ -5,7 +5,10 @@ A mark is the ground path of one wheel while it left a mark. Each survey point `
 the point to where that wheel was at ``t_j``, ``(wheel(t_j) - p_j) / sigma`` in x and y. This is the
 smooth form of "the distance from the point to the wheel's path": no minimum over path points, and
 the fitted ``t_j`` say when the wheel passed each point (the first and last: when the mark began and
-ended). Poses at a free time are linear between the shooting nodes.
+ended). Poses at a free time are linear between the shooting nodes; with the ends as evidence, down
+to :data:`ENDS_WINDOW_S` before the motion's start they continue the first interval's line, so a
+first point behind where the motion starts is fitted there (and its unmarked ground before the start
+counts against the ends).
 
 Which wheel left the mark may be known (``wheel = "lf"``), known by axle (``"any front"``,
 ``"any rear"``) or unknown (``"unknown"``): then the wheel whose guessed path lies closest to the
@@ -24,6 +27,7 @@ the mark's start.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,6 +39,7 @@ from ...errors import InputError
 from ...layout import WHEELS
 from ...schema import CsvTable, Section, made, sigma_value
 from ...units import shown
+from ..context import point_speed
 from ..uncertainty import Z95
 from .base import Decision, Observation, Term, body_point, check_sigma, column_array
 WHEEL_CHOICES = {**{w: (w,) for w in WHEELS}, "any front": ("lf", "rf"), "any rear": ("lr", "rr"),
@@ -42,7 +47,18 @@ WHEEL_CHOICES = {**{w: (w,) for w in WHEELS}, "any front": ("lf", "rf"), "any re
 """``wheel`` values and the wheels each allows."""
 MARK_KINDS = ("skid", "yaw")
 ENDS_WINDOW_S = 0.5
-"""How long before a mark's surveyed start and after its end a model mark counts against the survey, s."""
+"""How long before a mark's surveyed start and after its end a model mark counts against the survey, s;
+also how far before the motion's start a path time may lie."""
+JOINT_MARKS = 6
+"""Up to this many marks have their wheels chosen jointly (:meth:`TireMark.resolved_together`)."""
+OVERLAP_S = 0.1
+"""Two marks whose guessed times overlap by more than this, s, were left by two wheels."""
+
+
+def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return min(a[1], b[1]) - max(a[0], b[0]) > OVERLAP_S
+
+
 WINDOW_S = 0.25
 """A survey point's path time is sought within this time either side of its guessed time (and its
 residual depends on the shooting nodes there only, which keeps the NLP's derivatives sparse: the skid
@@ -70,8 +86,10 @@ class TireMark(Term):
         The surveyed start and end are where the wheel began and stopped leaving a mark (``ends`` in the
         file; false for a mark surveyed in part): three residuals of length, m, each of sigma
         ``sigma_ends_m``: the ground the wheel covered with its mark flag on in the
-        :data:`ENDS_WINDOW_S` before the first survey point, with it off between the first and last
-        point, and with it on in the :data:`ENDS_WINDOW_S` after the last (zero at rest).
+        :data:`ENDS_WINDOW_S` before the first survey point (less the ground from that point to the
+        motion's start where the point lies behind it: signed, so smooth where they meet), with it
+        off between the first and last point, and with it on in the :data:`ENDS_WINDOW_S` after the
+        last (zero at rest).
     sigma_ends_m : float
         ``sigma_ends`` in the file: how sharply the survey places the mark's ends (a skid mark begins
         faint), m.
@@ -128,12 +146,39 @@ class TireMark(Term):
     def _times(self) -> list[str]:
         return [f"{self.label}_t{j}" for j in range(self.n)]
 
-    def resolved(self, vehicle: Any, guess: Any, nodes: np.ndarray) -> "TireMark":
-        """This mark with its wheel chosen (the given one, or among the allowed wheels the one whose
-        path in ``guess``, a :class:`~..context.RunContext`, passes closest to the survey points, RMS) and
-        each point's window of shooting ``nodes`` around its guessed time."""
+    @classmethod
+    def resolved_together(cls, terms: list[Term], vehicle: Any, guess: Any, nodes: np.ndarray) -> list[Term]:
+        """The marks with their wheels chosen as one set: among the allowed wheels of each, the choice
+        whose paths in ``guess`` pass closest to the survey points (sum of the marks' mean squared
+        distances), two marks on one wheel only where they were not left at the same time (a broken
+        mark); more than :data:`JOINT_MARKS` marks are chosen one by one."""
+        marks = [t for t in terms if isinstance(t, TireMark)]
+        options = [WHEEL_CHOICES[m.wheel] for m in marks]
+        fit = {}
+        for m, ws in zip(marks, options):
+            for w in ws:
+                t, d = m._nearest(tuple(float(v) for v in vehicle.wheel_position_m(w)), guess)
+                fit[m.label, w] = (float(np.mean(d**2)), float(t.min()), float(t.max()))
+        best = [min(ws, key=lambda w: fit[m.label, w][0]) for m, ws in zip(marks, options)]
+        if 1 < len(marks) <= JOINT_MARKS:
+            cost = math.inf
+            for choice in itertools.product(*options):
+                if any(a == b and _overlap(fit[m.label, a][1:], fit[n.label, b][1:])
+                       for (m, a), (n, b) in itertools.combinations(zip(marks, choice), 2)):
+                    continue
+                c = sum(fit[m.label, w][0] for m, w in zip(marks, choice))
+                if c < cost:
+                    best, cost = list(choice), c
+        return [m.resolved(vehicle, guess, nodes, w) for m, w in zip(marks, best)]
+
+    def resolved(self, vehicle: Any, guess: Any, nodes: np.ndarray, wheel: str | None = None) -> "TireMark":
+        """This mark with its wheel chosen (``wheel`` where given, else the stated one, else among the
+        allowed wheels the one whose path in ``guess``, a :class:`~..context.RunContext`, passes closest
+        to the survey points, RMS) and each point's window of shooting nodes around its guessed time."""
         wheels = WHEEL_CHOICES[self.wheel]
-        if len(wheels) == 1:
+        if wheel is not None:
+            w = wheel
+        elif len(wheels) == 1:
             w = wheels[0]
         else:
             w = min(wheels, key=lambda k: self._rms_to_path(vehicle.wheel_position_m(k), guess))
@@ -151,10 +196,22 @@ class TireMark(Term):
         return t, x, y
 
     def _nearest(self, offset: tuple[float, float], ctx: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Per survey point, the path time of the wheel's nearest path point and the distance to it, m:
+        the point projected on the path's polyline (continuous in the motion, unlike its nearest
+        vertex)."""
         t, x, y = self._path(offset, ctx)
         d2 = (x[None, :] - self.x_m[:, None]) ** 2 + (y[None, :] - self.y_m[:, None]) ** 2
         k = np.argmin(d2, axis=1)
-        return t[k], np.sqrt(d2[np.arange(self.n), k])
+        best_t, best_d = t[k], np.sqrt(d2[np.arange(self.n), k])
+        for a in (np.maximum(k - 1, 0), np.minimum(k, len(t) - 2)):  # the segments either side of vertex k
+            ex, ey = x[a + 1] - x[a], y[a + 1] - y[a]
+            L2 = np.maximum(ex * ex + ey * ey, 1e-18)
+            f = np.clip(((self.x_m - x[a]) * ex + (self.y_m - y[a]) * ey) / L2, 0.0, 1.0)
+            d = np.hypot(x[a] + f * ex - self.x_m, y[a] + f * ey - self.y_m)
+            closer = d < best_d
+            best_t = np.where(closer, t[a] + f * (t[a + 1] - t[a]), best_t)
+            best_d = np.where(closer, d, best_d)
+        return best_t, best_d
 
     def _rms_to_path(self, offset: tuple[float, float], ctx: Any) -> float:
         return float(np.sqrt(np.mean(self._nearest(offset, ctx)[1] ** 2)))
@@ -198,7 +255,9 @@ class TireMark(Term):
         names = self._times()
         t0, t1 = ctx.decision(names[0]), ctx.decision(names[-1])
         w, off, W = self._wheel(), self._offset(), ENDS_WINDOW_S
-        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)),
+        u, v, r = (ctx.value(q, np.zeros(1))[0] for q in ("u_mps", "v_mps", "r_radps"))
+        before = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off)  # the first point behind the start
+        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)) - before,
                              ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False),
                              ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
 
@@ -206,8 +265,10 @@ class TireMark(Term):
         T = settings.horizon_s
         nodes = np.linspace(0.0, T, settings.intervals + 1)
         windows = self.windows or ((0, settings.intervals),) * self.n
-        return [Decision(name, float(nodes[k0]), float(nodes[k1]), float(0.5 * (nodes[k0] + nodes[k1])), kind="time",
-                         scale=max(T, 1e-3), reported=False) for name, (k0, k1) in zip(self._times(), windows)]
+        before = ENDS_WINDOW_S if self.ends else 0.0  # without the ends nothing weighs a time before the start
+        return [Decision(name, float(nodes[k0]) if k0 > 0 else -before, float(nodes[k1]),
+                         float(0.5 * (nodes[k0] + nodes[k1])), kind="time", scale=max(T, 1e-3), reported=False)
+                for name, (k0, k1) in zip(self._times(), windows)]
 
     def starts(self, ctx: Any) -> dict[str, float]:
         """Start values of the path times from a guessed motion: the time of the nearest path point."""
@@ -228,8 +289,8 @@ class TireMark(Term):
     def predict(self, ctx: Any) -> dict[str, Any]:
         tj = ctx.m.vertcat(*[ctx.decision(k) for k in self._times()])
         w = list(self.windows) if self.windows is not None else None
-        x, y = body_point(ctx.m, *(ctx.value_at(q, tj, smooth=True, windows=w) for q in ("x_m", "y_m", "psi_rad")),
-                          self._offset())
+        x, y = body_point(ctx.m, *(ctx.value_at(q, tj, smooth=True, windows=w, before_s=ENDS_WINDOW_S)
+                                   for q in ("x_m", "y_m", "psi_rad")), self._offset())
         out = {f"{self.label}_x": x, f"{self.label}_y": y}
         if self.ends:
             out[f"{self.label}_ends"] = self._ends(ctx)
@@ -240,7 +301,8 @@ class TireMark(Term):
         what a mark pins down where the braking before it is not known."""
         t0 = ctx.m.vertcat(ctx.decision(self._times()[0]))
         w = [self.windows[0]] if self.windows is not None else None
-        return {f"{self.label}_start_speed": (ctx.value_at("speed_mps", t0, smooth=True, windows=w), "speed")}
+        return {f"{self.label}_start_speed": (ctx.value_at("speed_mps", t0, smooth=True, windows=w,
+                                                            before_s=ENDS_WINDOW_S), "speed")}
 
     def deviation(self, ctx: Any) -> np.ndarray:
         """Distance from each survey point to the wheel's path (nearest point of the run)."""
@@ -259,7 +321,8 @@ class TireMark(Term):
         t0, t1 = (fit.decision(k) for k in (self._times()[0], self._times()[-1]))
         d = self.deviation(fit)
         out = {"wheel": self.chosen_wheel, "kind": self.mark_kind, "points": self.n, "start_time_s": t0,
-               "end_time_s": t1, "speed_at_start_mps": float(fit.value("speed_mps", np.array([t0]))[0]),
+               "end_time_s": t1,
+               "speed_at_start_mps": float(fit.value_at("speed_mps", np.array([t0]), before_s=ENDS_WINDOW_S)[0]),
                "rms_distance_m": float(np.sqrt(np.mean(d**2)))}
         if self.ends and fit.flags is not None:  # the exact replay's flags
             before, gap, after = (float(v) for v in self._ends(fit))
