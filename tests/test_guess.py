@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 
 import edsvs_opt
 from edsvs_opt.reconstruction.evidence import RestPosition, Track
-from edsvs_opt.reconstruction.guess import _refine, control_guess, evidence_misfit, hypothesis_starts, initial_guess
+from edsvs_opt.reconstruction.guess import (_refine, control_guess, evidence_misfit, guess_context, hypothesis_starts,
+                                            initial_guess)
 from edsvs_opt.reconstruction.twins import make_case
 from edsvs_opt.reconstruction.unknowns import profiles
 
@@ -74,8 +78,8 @@ def test_a_spin_has_two_starts_the_refined_hypothesis_first_and_it_fits_within_t
 def test_refine_is_a_compass_search_that_never_worsens_and_finds_a_quadratic_minimum():
     from edsvs_opt.reconstruction.guess import _Hypothesis
 
-    target = np.array([math.radians(5.0), 0.35, 0.12, 0.5, math.radians(2.0)])
-    weights = np.array([1 / math.radians(1.0), 1 / 0.05, 1 / 0.05, 1 / 0.5, 1 / math.radians(1.0)])
+    target = np.array([math.radians(5.0), 0.35, 0.12, 0.5, math.radians(2.0), 0.0, 0.0])
+    weights = np.array([1 / math.radians(1.0), 1 / 0.05, 1 / 0.05, 1 / 0.5, 1 / math.radians(1.0), 1.0, 1.0])
 
     def score(h):
         return float(np.sum(((h.vector() - target) * weights) ** 2))
@@ -92,3 +96,47 @@ def test_refine_is_a_compass_search_that_never_worsens_and_finds_a_quadratic_min
 def test_one_start_where_no_hypothesis_is_tried():
     pr, profs, nodes, g, C = _start(make_case("lane_change", 2))
     assert hypothesis_starts(pr, profs, g, C, nodes) == [(g, C)]
+
+
+def test_levenberg_marquardt_solves_a_curved_valley_and_leaves_unscaled_coordinates():
+    """Rosenbrock's valley as residuals (1 - a, 10 (b - a^2)): from (-1.2, 1) near the minimum (1, 1) (it
+    stops where a step gains less than a thousandth, a start's precision), where a search along the
+    coordinates crawls; a third coordinate of zero scale is not moved."""
+    from edsvs_opt.reconstruction.guess import _levenberg_marquardt
+
+    def residuals(v):
+        return np.array([1.0 - v[0], 10.0 * (v[1] - v[0] ** 2), v[2] - 5.0])
+
+    v = _levenberg_marquardt(residuals, np.array([-1.2, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]), 100)
+    np.testing.assert_allclose(v[:2], [1.0, 1.0], atol=0.1)
+    assert np.sum(residuals(v)[:2] ** 2) < 1e-2 * np.sum(residuals(np.array([-1.2, 1.0, 0.0]))[:2] ** 2)
+    assert v[2] == 0.0
+    # a start out of reach (None) is returned as it is
+    assert _levenberg_marquardt(lambda v: None, np.array([2.0]), np.array([1.0]), 10)[0] == 2.0
+
+
+def test_a_scene_start_is_fitted_to_the_marks_and_rest_from_a_prior_read_off_a_sketch():
+    """No track: a skid to rest surveyed in the scene's own frame, the prior pose 0.8 m and 18 deg off.
+    The guess's initial state (fitted speed and pose, exact runs) lands on the truth's."""
+    twin = make_case("skid_marks", 4)
+    truth, prior = twin.truth.initial, twin.case.initial
+    assert abs(math.degrees(prior.heading_rad - truth.heading_rad)) > 10
+    nodes = np.linspace(0.0, twin.case.settings.horizon_s, twin.case.settings.intervals + 1)
+    g = initial_guess(twin.case, nodes)
+    assert math.hypot(g["x_m"][0] - truth.x_m, g["y_m"][0] - truth.y_m) < 0.3
+    assert abs(math.degrees(g["psi_rad"][0] - truth.heading_rad)) < 0.5
+    assert g["u_mps"][0] == pytest.approx(truth.speed_mps, rel=0.02)
+
+
+def test_without_a_track_the_skid_mark_start_finds_the_lock_and_the_speed():
+    """Marks, rest and EDR speeds, the braking onset unknown: the scanned lock puts the start within a
+    metre and 2 % of the truth's speed, and the lock within 0.15 s of the truth's (1.26 s)."""
+    twin = make_case("skid_marks", 13)
+    pr, profs, nodes, g, C = _start(twin)
+    pr = replace(pr, evidence=pr.evidence.resolved(pr.vehicle, guess_context(pr, g, nodes), nodes))
+    first, controls = hypothesis_starts(pr, profs, g, C, nodes)[0]
+    truth = twin.truth.initial
+    assert math.hypot(first["x_m"][0] - truth.x_m, first["y_m"][0] - truth.y_m) < 1.0
+    assert first["u_mps"][0] == pytest.approx(truth.speed_mps, rel=0.02)
+    brake = controls[[p.name.startswith("brake") for p in profs].index(True)]
+    assert nodes[np.argmax(brake > 0.5)] == pytest.approx(1.26, abs=0.15)

@@ -85,18 +85,15 @@ def track_guess(case: Case, times: np.ndarray) -> dict[str, np.ndarray] | None:
 
 
 def prior_guess(case: Case, times: np.ndarray) -> dict[str, np.ndarray]:
-    """States at ``times`` from simulating the problem's own tables (exact model)."""
+    """States at ``times`` from simulating the problem's own tables (exact model); without a track, from
+    the initial state :func:`_fitted_start` finds."""
     from ..simulate import simulate  # a guess may run the forward model
 
     init = case.initial
-    track, edr = case.evidence.first(Track), case.evidence.first(EdrRecord)
     T = case.settings.horizon_s
     sim = replace(case.simulation, end_time_s=T, output_interval_s=case.simulation.timestep_s)
-    if track is None and edr is not None and edr.speed is not None and np.isfinite(edr.speed.values).any():
-        first = edr.speed.values[np.isfinite(edr.speed.values)][0]
-        init = replace(init, speed_mps=float(first))
-    elif track is None and "initial_speed" in case.settings.unknowns:
-        init = replace(init, speed_mps=_fitted_speed(case, init, sim))
+    if case.evidence.first(Track) is None:
+        init = _fitted_start(case, init, sim)
     return run_states(simulate(replace(case.problem, initial=init, simulation=sim)), times)
 
 
@@ -104,21 +101,90 @@ SPEED_SEARCH = (0.5, 1.5, 24)
 """Without a track or EDR speeds, the prior initial speed is refined by a golden-section search of the
 evidence misfit over this share of it (low, high) in this many exact runs: marks, rest and impact then
 get path times near the solution's."""
+START_SCALES = (1.0, 2.0, 2.0, math.radians(5.0))
+"""Scales of the least-squares fit of a start without a track: initial speed (m/s), x and y (m),
+heading (rad), each where it is an unknown."""
+START_ITERATIONS = 20
+"""Levenberg-Marquardt iterations of that fit, at most (each a few exact runs)."""
 
 
-def _fitted_speed(case: Case, init: Any, sim: Any) -> float:
-    """The initial speed whose exact run with the problem's own tables fits the evidence best."""
+def _fitted_start(case: Case, init: Any, sim: Any) -> Any:
+    """The initial state whose exact run with the problem's own tables fits the evidence best, from the
+    user's: the speed from the first EDR speed or else a golden-section search (:data:`SPEED_SEARCH`),
+    then where the pose is unknown and the evidence places the car (marks, rest, impact), a
+    least-squares fit of the speed and pose (:func:`_levenberg_marquardt`): a prior read off a scene
+    sketch may be metres and degrees off the survey, and along a skid the start's place and speed
+    trade against each other, a valley that a search along the coordinates crawls."""
     from ..simulate import simulate
 
-    def misfit(v: float) -> float:
-        res = simulate(replace(case.problem, initial=replace(init, speed_mps=v), simulation=sim))
-        if res.termination not in ("end_time", "at_rest"):
-            return math.inf
-        return evidence_misfit(case, res)
+    def residuals(state: Any) -> np.ndarray | None:
+        res = simulate(replace(case.problem, initial=state, simulation=sim))
+        return evidence_residuals(case, res) if res.termination in ("end_time", "at_rest") else None
 
-    lo_f, hi_f, runs = SPEED_SEARCH
-    best, f_best = _golden(misfit, lo_f * init.speed_mps, hi_f * init.speed_mps, runs)
-    return best if math.isfinite(f_best) else float(init.speed_mps)
+    def misfit(state: Any) -> float:
+        r = residuals(state)
+        return math.inf if r is None else float(r @ r)
+
+    unknown = case.settings.unknowns
+    edr = case.evidence.first(EdrRecord)
+    if edr is not None and edr.speed is not None and np.isfinite(edr.speed.values).any():
+        init = replace(init, speed_mps=float(edr.speed.values[np.isfinite(edr.speed.values)][0]))
+    elif "initial_speed" in unknown:
+        lo_f, hi_f, runs = SPEED_SEARCH
+        best, f_best = _golden(lambda v: misfit(replace(init, speed_mps=v)), lo_f * init.speed_mps,
+                               hi_f * init.speed_mps, runs)
+        init = replace(init, speed_mps=best) if math.isfinite(f_best) else init
+    free = np.array([k in unknown for k in ("initial_speed", "initial_x", "initial_y", "initial_heading")])
+    if not free[1:].any() or not case.evidence.has_positions:
+        return init
+
+    def at(v: np.ndarray) -> Any:
+        return replace(init, speed_mps=float(max(v[0], 0.5)), x_m=float(v[1]), y_m=float(v[2]),
+                       heading_rad=float(v[3]))
+
+    v0 = np.array([init.speed_mps, init.x_m, init.y_m, init.heading_rad], dtype=float)
+    v = _levenberg_marquardt(lambda v: residuals(at(v)), v0, np.array(START_SCALES) * free, START_ITERATIONS)
+    return at(v)
+
+
+def _levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray | None], v: np.ndarray, scales: np.ndarray,
+                         iterations: int) -> np.ndarray:
+    """Levenberg-Marquardt on the coordinates of nonzero ``scales`` (in those units), the Jacobian by
+    forward differences of a twentieth of a scale; ``residuals`` None where a point is out of reach.
+    Stops when a step no longer lowers the sum of squares by a thousandth."""
+    free = np.flatnonzero(scales > 0)
+    r = residuals(v)
+    if r is None or not np.all(np.isfinite(r)):
+        return v
+    f, lam = float(r @ r), 1e-3
+    for _ in range(iterations):
+        cols = []
+        for k in free:
+            h = 0.05 * scales[k]
+            vk = v.copy()
+            vk[k] += h
+            rk = residuals(vk)
+            if rk is None or rk.shape != r.shape:
+                return v
+            cols.append((rk - r) / (h / scales[k]))
+        J = np.column_stack(cols)
+        A, g = J.T @ J, J.T @ r
+        while lam < 1e8:
+            step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
+            cand = v.copy()
+            cand[free] += step * scales[free]
+            rc = residuals(cand)
+            fc = float(rc @ rc) if rc is not None and rc.shape == r.shape else math.inf
+            if fc < f:
+                break
+            lam *= 4
+        else:
+            return v
+        done = f - fc < 1e-3 * f
+        v, r, f, lam = cand, rc, fc, max(lam / 3, 1e-6)
+        if done:
+            break
+    return v
 
 
 def _golden(f: Callable[[float], float], a: float, b: float, runs: int) -> tuple[float, float]:
@@ -241,10 +307,9 @@ reaches this share of mu_peak g: tires at their limit, where a car may lock, yaw
 the motion is a rolling one that the track's guess follows."""
 
 
-def evidence_misfit(case: Case, res: object) -> float:
-    """Sum of squared residuals (sigma units) of a simulated motion against the evidence (every term's
-    measurements, not its conditions; states held after the run ends; the terms' decisions at their
-    start values)."""
+def evidence_residuals(case: Case, res: object) -> np.ndarray:
+    """Residuals (sigma units) of a simulated motion against the evidence: every term's measurements,
+    not its conditions; states held after the run ends; the terms' decisions at their start values."""
     rec = case.settings
     ctx = RunContext.of_run(res, {}, rec.horizon_s)
     nodes = np.linspace(0.0, rec.horizon_s, rec.intervals + 1)
@@ -253,13 +318,18 @@ def evidence_misfit(case: Case, res: object) -> float:
     predicted = {}
     for term in case.evidence.terms:
         predicted |= term.predict(ctx)
-    total = 0.0
+    out = [np.zeros(0)]
     for ob in case.evidence.observations(rec):
         if ob.condition:
             continue
         d = np.asarray(predicted[ob.name], dtype=float) - ob.values
-        total += float(np.sum(((wrap(NUMPY, d) if ob.angle else d) / ob.sigma) ** 2))
-    return total
+        out.append(np.ravel((wrap(NUMPY, d) if ob.angle else d) / ob.sigma))
+    return np.concatenate(out)
+
+
+def evidence_misfit(case: Case, res: object) -> float:
+    """Sum of squared :func:`evidence_residuals`."""
+    return float(np.sum(evidence_residuals(case, res) ** 2))
 
 
 def guess_context(case: Case, states: dict[str, np.ndarray], times: np.ndarray) -> RunContext:
@@ -321,7 +391,8 @@ REFINE_EVALUATIONS = 120
 @dataclass(frozen=True)
 class _Hypothesis:
     """A steer step ``delta`` (rad) from ``onset`` (s) over 0.2 s, each brake profile locked (1) or off
-    (0) from ``onset + lag``, from the track's initial state changed by ``dv`` (m/s) and ``dpsi`` (rad)."""
+    (0) from ``onset + lag``, from the guess's initial state changed by ``dv`` (m/s), ``dpsi`` (rad) and
+    ``dx``, ``dy`` (m)."""
 
     delta: float
     onset: float
@@ -329,6 +400,8 @@ class _Hypothesis:
     lags: tuple[float, ...]
     dv: float = 0.0
     dpsi: float = 0.0
+    dx: float = 0.0
+    dy: float = 0.0
 
     def tables(self, steer: Profile | None, brakes: list[Profile]) -> dict[str, Table]:
         delta = float(np.clip(self.delta, steer.lower, steer.upper)) if steer is not None else 0.0
@@ -338,40 +411,83 @@ class _Hypothesis:
         return out
 
     def vector(self) -> np.ndarray:
-        return np.array([self.delta, self.onset, *self.lags, self.dv, self.dpsi])
+        return np.array([self.delta, self.onset, *self.lags, self.dv, self.dpsi, self.dx, self.dy])
 
     def with_vector(self, v: np.ndarray) -> _Hypothesis:
         n = len(self.lags)
         return replace(self, delta=float(v[0]), onset=float(max(v[1], 0.0)),
                        lags=tuple(float(max(x, 0.02)) for x in v[2:2 + n]), dv=float(v[2 + n]),
-                       dpsi=float(v[3 + n]))
+                       dpsi=float(v[3 + n]), dx=float(v[4 + n]), dy=float(v[5 + n]))
+
+    def start(self, init: Any) -> Any:
+        """The initial state it runs from, given the guess's ``init``."""
+        return replace(init, speed_mps=max(init.speed_mps + self.dv, 0.5), heading_rad=init.heading_rad + self.dpsi,
+                       x_m=init.x_m + self.dx, y_m=init.y_m + self.dy)
+
+
+def _compass(score: Callable[[np.ndarray], float], v: np.ndarray, f: float, steps: np.ndarray, evaluations: int,
+             project: Callable[[np.ndarray], np.ndarray] = lambda v: v) -> tuple[np.ndarray, float]:
+    """A compass search of ``score`` from ``v`` (its value ``f``): each coordinate of a nonzero step
+    stepped both ways (the first that helps is taken, ``project`` keeping a point in bounds), the steps
+    halved when none helps, down to an eighth; at most ``evaluations`` calls. The best point and value."""
+    steps = np.asarray(steps, dtype=float).copy()
+    floor, evals = steps / 8, 0
+    while evals < evaluations and np.any((steps >= floor) & (steps > 0)):
+        improved = False
+        for k in range(len(v)):
+            if steps[k] <= 0 or steps[k] < floor[k]:
+                continue
+            for sgn in (1.0, -1.0):
+                cand = v.copy()
+                cand[k] += sgn * steps[k]
+                cand = project(cand)
+                m = score(cand)
+                evals += 1
+                if m < f:
+                    v, f, improved = cand, m, True
+                    break
+        if not improved:
+            steps = steps / 2
+    return v, f
 
 
 def _refine(score: Callable[[_Hypothesis], float], hyp: _Hypothesis, misfit: float) -> tuple[_Hypothesis, float]:
     """A compass search from ``hyp`` over its continuous parameters (a locked axle's lag only where it
-    locks): each coordinate stepped both ways, the steps halved when none helps."""
-    n = len(hyp.lags)
+    locks; not the position)."""
     steps = np.array([REFINE_STEPS[0], REFINE_STEPS[1], *[REFINE_STEPS[2] * (b > 0) for b in hyp.levels],
-                      REFINE_STEPS[3], REFINE_STEPS[4]])
-    floor = steps / 8
-    best, best_v, evals = hyp, hyp.vector(), 0
-    while evals < REFINE_EVALUATIONS and np.any((steps >= floor) & (steps > 0)):
-        improved = False
-        for k in range(2 + n + 2):
-            if steps[k] <= 0 or steps[k] < floor[k]:
-                continue
-            for sgn in (1.0, -1.0):
-                v = best_v.copy()
-                v[k] += sgn * steps[k]
-                cand = best.with_vector(v)
-                m = score(cand)
-                evals += 1
-                if m < misfit:
-                    best, best_v, misfit, improved = cand, cand.vector(), m, True
-                    break
-        if not improved:
-            steps = steps / 2
-    return best, misfit
+                      REFINE_STEPS[3], REFINE_STEPS[4], 0.0, 0.0])
+    v, misfit = _compass(lambda v: score(hyp.with_vector(v)), hyp.vector(), misfit, steps, REFINE_EVALUATIONS,
+                         lambda v: hyp.with_vector(v).vector())
+    return hyp.with_vector(v), misfit
+
+
+LOCK_SCAN_S = 0.1
+"""Without a track, the skid-mark start tries lock times this far apart over the horizon, s."""
+
+
+def _lock_start(case: Case, marks: list[Any], init: Any, t_lock: float) -> Any:
+    """The initial state that runs straight at ``init``'s speed and reaches the marks' start at
+    ``t_lock`` (s): heading along the line of the longest mark's points (a skid mark is straight), the CG
+    where the earliest mark's wheel begins it, less the ground covered before the lock."""
+    from .evidence import body_point
+
+    longest = max(marks, key=lambda m: float(np.sum(np.hypot(np.diff(m.x_m), np.diff(m.y_m)))))
+    pts = np.column_stack([longest.x_m, longest.y_m])
+    c, sn = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][0]  # the points' line
+    if (pts[-1] - pts[0]) @ (c, sn) < 0:
+        c, sn = -c, -sn
+    psi = math.atan2(sn, c)
+    first = min(marks, key=lambda m: m.x_m[0] * c + m.y_m[0] * sn)
+    wx, wy = body_point(NUMPY, 0.0, 0.0, psi, first.wheel_offset_m)
+    back = init.speed_mps * t_lock
+    psi = float(init.heading_rad + wrap(NUMPY, psi - init.heading_rad))  # the unwrapped heading nearest the prior
+    return replace(init, x_m=float(first.x_m[0] - wx - back * c), y_m=float(first.y_m[0] - wy - back * sn),
+                   heading_rad=psi, yaw_rate_radps=0.0, sideslip_rad=0.0)
+
+
+SKID_START_SCALES = (0.1, 1.0, math.radians(5.0), 2.0, 2.0)
+"""Scales of the skid-mark start's least-squares fit: the onset (s), initial speed (m/s), heading (rad),
+x and y (m)."""
 
 
 def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Profile], states: dict[str, np.ndarray],
@@ -396,16 +512,41 @@ def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Pro
     init, yaw_rate = _hypothesis_init(case, states)
 
     def run(h: _Hypothesis) -> object | None:
-        return _run(case, profiles, h.tables(steer, brakes),
-                    replace(init, speed_mps=max(init.speed_mps + h.dv, 0.5), heading_rad=init.heading_rad + h.dpsi))
+        return _run(case, profiles, h.tables(steer, brakes), h.start(init))
 
     def score(h: _Hypothesis) -> float:
         res = run(h)
         return evidence_misfit(case, res) if res is not None else math.inf
 
+    def residuals(v: np.ndarray) -> np.ndarray | None:
+        res = run(hyp.with_vector(v))
+        return evidence_residuals(case, res) if res is not None else None
+
     lag = 0.1
-    hyp = _Hypothesis(0.0, max(t_lock - lag, 0.0), levels, (lag,) * len(brakes))
+    onset = max(t_lock - lag, 0.0)
+    if case.evidence.first(Track) is None:  # nothing but the marks places the car: scan the lock's time
+        edr = case.evidence.first(EdrRecord)
+        if edr is not None and edr.speed is not None and np.isfinite(edr.speed.values).any():
+            init = replace(init, speed_mps=float(edr.speed.values[np.isfinite(edr.speed.values)][0]))
+        scan = []
+        for lv in dict.fromkeys((levels, (1.0,) * len(brakes))):  # the marking wheels' profiles locked, or all
+            for t in np.arange(lag, case.settings.horizon_s - lag, LOCK_SCAN_S):
+                start = _lock_start(case, marks, init, float(t))
+                res = _run(case, profiles, _Hypothesis(0.0, float(t) - lag, lv, (lag,) * len(brakes)).tables(
+                    steer, brakes), start)
+                if res is not None:
+                    scan.append((evidence_misfit(case, res), float(t), lv, start))
+        if scan:
+            _, t, levels, init = min(scan, key=lambda row: row[:2])
+            onset = t - lag
+    hyp = _Hypothesis(0.0, onset, levels, (lag,) * len(brakes))
     best, misfit = _refine(score, hyp, score(hyp))
+    if math.isfinite(misfit):  # then the onset, speed and pose together (the start's place trades with the onset)
+        unknown = case.settings.unknowns
+        free = [k in unknown for k in ("initial_speed", "initial_heading", "initial_x", "initial_y")]
+        scales = np.array([0.0, SKID_START_SCALES[0], *(0.0 for _ in brakes), *(np.array(SKID_START_SCALES[1:]) * free)])
+        best = hyp.with_vector(_levenberg_marquardt(residuals, best.vector(), scales, START_ITERATIONS))
+        misfit = score(best)
     res = run(best) if math.isfinite(misfit) else None
     if res is None:
         return None
@@ -455,8 +596,7 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
 
     def run(h: _Hypothesis) -> object | None:
         if h not in runs:
-            runs[h] = _run(case, profiles, h.tables(steer, brakes),
-                           replace(init, speed_mps=max(init.speed_mps + h.dv, 0.5), heading_rad=init.heading_rad + h.dpsi))
+            runs[h] = _run(case, profiles, h.tables(steer, brakes), h.start(init))
         return runs[h]
 
     def score(h: _Hypothesis) -> float:

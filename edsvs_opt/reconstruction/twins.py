@@ -25,6 +25,12 @@ The families (:data:`FAMILIES`):
     survey points at 5 Hz and the rest position, with or without its heading.
 ``throttle``
     Driving force on the driven axle, straight or in a curve; a track, sometimes EDR speeds.
+``skid_marks``
+    Evidence found at a scene, no video: all wheels locked from t = 0 (the clock starts where the marks
+    begin; brake and steer known) or from an unknown onset (then the brake is an unknown and EDR speeds
+    time it), straight to rest; the skid marks of one to four wheels (the wheel named, named by axle
+    or not recorded), the rest position with or without its heading. The scene has its own frame: the
+    truth starts anywhere, and the prior pose is a user's reading of it (2 m, 10 deg off).
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from ..simulate import simulate
 from ..surface import G_MPS2, Surface
 from ..vehicle import Vehicle
 from .case import Case
-from .evidence import Channel, EdrRecord, Evidence, RestPosition, Track
+from .evidence import Channel, EdrRecord, Evidence, RestPosition, TireMark, Track
 from .settings import ReconstructionSettings
 
 MPH = 0.44704
@@ -160,6 +166,22 @@ def _rest(rng: np.random.Generator, res: Any, sigma: float, heading: bool, sigma
                         psi + rng.normal(0, sh) if heading else None, sigma, sh)
 
 
+def _marks(rng: np.random.Generator, res: Any) -> list[TireMark]:
+    """One to four wheels' skid marks (each wheel's longest), surveyed every 0.5-2 m with 2-10 cm noise."""
+    wheels = [str(w) for w in rng.choice(WHEELS, size=int(rng.integers(1, 5)), replace=False)]
+    spacing, sigma = rng.uniform(0.5, 2.0), rng.uniform(0.02, 0.1)
+    out = []
+    for i, w in enumerate(w for w in WHEELS if w in wheels):
+        poly = max(res.tire_marks[w], key=lambda m: float(np.sum(np.hypot(np.diff(m[:, 1]), np.diff(m[:, 2])))))
+        s_along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(poly[:, 1]), np.diff(poly[:, 2])))])
+        at = np.append(np.arange(0.0, s_along[-1] - 0.25 * spacing, spacing), s_along[-1])
+        x = np.interp(at, s_along, poly[:, 1]) + rng.normal(0.0, sigma, len(at))
+        y = np.interp(at, s_along, poly[:, 2]) + rng.normal(0.0, sigma, len(at))
+        named = str(rng.choice([w, "unknown", "any front" if w in ("lf", "rf") else "any rear"]))
+        out.append(TireMark(x, y, sigma, named, "skid", f"mark{i + 1}"))
+    return out
+
+
 def _horizon(end: float) -> float:
     """A horizon of whole control intervals covering ``end``."""
     return round(INTERVAL_S * math.ceil(end / INTERVAL_S - 1e-9), 9)
@@ -241,6 +263,17 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
         horizon = _horizon((stop if stop is not None else 8.0) + 0.05)
         return driver, horizon, veh, ("brake",), (f"steer step {math.degrees(amp):+.1f} deg at {ts:.2f} s, "
                                                   f"{'rear' if rear_only else 'all'} wheels locked from {t0:.2f} s")
+    if family == "skid_marks":
+        if rng.random() < 0.5:
+            t0, width = rng.uniform(0.5, 1.5), rng.uniform(0.05, 0.2)
+            brake, extra = _brake_tables({w: 1.0 for w in WHEELS}, t0, width), ("brake",)
+            words = f"all wheels locked from {t0 + width:.2f} s (the onset {t0:.2f} s)"
+        else:
+            brake, extra = {w: Table.constant(1.0) for w in WHEELS}, ()
+            words = "all wheels locked from t = 0 (the clock starts where the marks begin)"
+        driver = _driver(Table.constant(), brake)
+        stop = stop_time(driver, veh)
+        return driver, _horizon((stop if stop is not None else 8.0) + 0.05), veh, extra, words
     # throttle
     axle = ("lf", "rf") if DRIVEN_AXLE[vname] == "front" else ("lr", "rr")
     force = veh.mass_kg * rng.uniform(0.08, 0.25) * G_MPS2 / 2
@@ -254,8 +287,10 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
         f"{DRIVEN_AXLE[vname]}-axle drive force {2 * force:.0f} N from {t0:.2f} s{', in a curve' if curve else ''}")
 
 
-def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float) -> Evidence:
+def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float,
+              extra: tuple[str, ...]) -> Evidence:
     track = edr = rest = None
+    marks: list[TireMark] = []
     if family == "lane_change":
         track = _track(rng, res, veh, horizon, float(rng.choice([5.0, 10.0, 15.0, 30.0])), rng.uniform(0.03, 0.2),
                        str(rng.choice(["cg", "front_bumper"])), missing=int(rng.choice([0, 0, 3])))
@@ -271,11 +306,16 @@ def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, hor
     elif family == "spin_to_rest":
         track = _track(rng, res, veh, horizon, 5.0, rng.uniform(0.05, 0.2), "cg")
         rest = _rest(rng, res, rng.uniform(0.1, 0.3), heading=rng.random() < 0.5)
+    elif family == "skid_marks":
+        marks = _marks(rng, res)
+        rest = _rest(rng, res, rng.uniform(0.05, 0.3), heading=rng.random() < 0.5)
+        if "brake" in extra or rng.random() < 0.5:
+            edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
     else:
         track = _track(rng, res, veh, horizon, float(rng.choice([10.0, 15.0, 30.0])), rng.uniform(0.03, 0.15), "cg")
         if rng.random() < 0.5:
             edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
-    return Evidence(tuple(t for t in (track, edr, rest) if t is not None))
+    return Evidence(tuple(t for t in (track, edr, rest) if t is not None) + tuple(marks))
 
 
 def make_case(family: str, seed: int) -> TwinCase:
@@ -290,7 +330,10 @@ def make_case(family: str, seed: int) -> TwinCase:
         vname = str(rng.choice(VEHICLES))
         speed = rng.uniform(30.0, 60.0 if family == "throttle" else 80.0) * MPH
         driver, horizon, veh, extra, words = _manoeuvre(family, rng, _vehicle(vname), vname, speed)
-        truth = Problem(f"{family} {seed} (truth)", veh, Surface(), InitialState(speed_mps=speed), driver,
+        start = InitialState(speed_mps=speed)
+        if family in SCENE_FRAME:
+            start = InitialState(*rng.uniform(-50.0, 50.0, 2), rng.uniform(-math.pi, math.pi), speed)
+        truth = Problem(f"{family} {seed} (truth)", veh, Surface(), start, driver,
                         SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S,
                                            end_time_s=horizon))
         res = simulate(truth)
@@ -298,9 +341,12 @@ def make_case(family: str, seed: int) -> TwinCase:
             break
     else:
         raise RuntimeError(f"twin {family} {seed}: no draw of 50 stayed on its wheels")
-    evidence = _evidence(family, rng, res, veh, horizon)
-    unknowns = POSE_UNKNOWNS + ("steer",) + extra
+    evidence = _evidence(family, rng, res, veh, horizon, extra)
+    unknowns = POSE_UNKNOWNS + (() if family in STEER_KNOWN else ("steer",)) + extra
     prior = InitialState(speed_mps=max(speed + rng.uniform(-10.0, 10.0) * MPH, 5.0))
+    if family in SCENE_FRAME:  # a user's reading of where the car was
+        prior = InitialState(start.x_m + rng.normal(0.0, 2.0), start.y_m + rng.normal(0.0, 2.0),
+                             start.heading_rad + math.radians(rng.normal(0.0, 10.0)), prior.speed_mps)
     settings = ReconstructionSettings(unknowns=unknowns, horizon_s=horizon,
                                       intervals=int(round(horizon / INTERVAL_S)), substeps=SUBSTEPS)
     dt = INTERVAL_S / SUBSTEPS
@@ -311,12 +357,18 @@ def make_case(family: str, seed: int) -> TwinCase:
     parts = [f"track {len(tr.time_s)} samples at {1 / np.median(np.diff(tr.time_s)):.0f} Hz, "
              f"{100 * tr.x.sigma:.0f} cm" if tr else "", f"EDR {len(edr.time_s)} speeds" if edr else "",
              ("rest position" + (" and heading" if rest.heading_rad is not None else "")) if rest else ""]
+    parts += [f"{m.label} ({m.wheel}) {m.n} points, {100 * m.sigma_m:.0f} cm" for m in evidence.terms
+              if isinstance(m, TireMark)]
     return TwinCase(family, int(seed), case, truth, speed,
                     f"{vname} at {speed / MPH:.1f} mph: {words}, {res.termination} at {res.time_s[-1]:.2f} s; "
                     f"evidence: {', '.join(p for p in parts if p)}")
 
 
-FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle")
+FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle", "skid_marks")
+STEER_KNOWN = ("skid_marks",)
+"""Families whose steer a reconstructionist would take as known (straight: locked wheels do not steer)."""
+SCENE_FRAME = ("skid_marks",)
+"""Families surveyed in a scene's own frame: the truth starts anywhere, the prior pose is read off it."""
 
 
 def score(twin: TwinCase, rec: Any) -> dict[str, Any]:
