@@ -18,7 +18,8 @@ from edsvs_opt.errors import InputError
 from edsvs_opt.reconstruction.evidence import Track
 from edsvs_opt.reconstruction.twins import FAMILIES, make_case, score
 
-CASES = [("lane_change", 2), ("straight_braking", 0), ("braking_turn", 1), ("spin_to_rest", 3), ("throttle", 2)]
+CASES = [("lane_change", 2), ("straight_braking", 0), ("braking_turn", 1), ("spin_to_rest", 3), ("throttle", 2),
+         ("skid_marks", 2)]
 
 
 def test_every_family_has_a_case():
@@ -46,6 +47,19 @@ def test_cases_are_reproducible_and_name_the_users_unknowns():
             "brake"} <= set(unknowns)
     # the problem's own initial speed is a prior, not the truth
     assert not math.isclose(a.case.initial.speed_mps, a.initial_speed_mps, rel_tol=1e-6)
+
+
+def test_a_scene_case_has_marks_no_track_its_own_frame_and_a_prior_pose_off_the_truth():
+    from edsvs_opt.reconstruction.evidence import TireMark
+
+    twin = make_case("skid_marks", 13)  # locked from an unknown onset: the brake is an unknown, EDR times it
+    ev, unknowns = twin.case.evidence, twin.case.settings.unknowns
+    assert ev.first(Track) is None and any(isinstance(t, TireMark) for t in ev.terms)
+    assert "steer" not in unknowns and "brake" in unknowns
+    assert "brake" not in make_case("skid_marks", 4).case.settings.unknowns  # locked from t = 0: known
+    truth, prior = twin.truth.initial, twin.case.initial
+    assert math.hypot(truth.x_m, truth.y_m) > 1.0
+    assert 0.0 < math.hypot(prior.x_m - truth.x_m, prior.y_m - truth.y_m) < 10.0
 
 
 def test_unknown_family_is_refused_with_the_choices():
