@@ -140,3 +140,51 @@ def test_without_a_track_the_skid_mark_start_finds_the_lock_and_the_speed():
     assert first["u_mps"][0] == pytest.approx(truth.speed_mps, rel=0.02)
     brake = controls[[p.name.startswith("brake") for p in profs].index(True)]
     assert nodes[np.argmax(brake > 0.5)] == pytest.approx(1.26, abs=0.15)
+
+
+def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
+    """A spin's run surveyed as yaw marks of two wheels and the rest pose, then run again from a start
+    3 m and 20 deg off: the alignment (nearest points, weighted Kabsch) moves that start back onto the
+    truth's (a level road: a rigid motion of the run is a run)."""
+    from edsvs_opt.reconstruction.evidence import Evidence, RestPosition, TireMark
+    from edsvs_opt.reconstruction.guess import _aligned
+    from edsvs_opt.simulate import simulate
+
+    twin = make_case("spin_to_rest", 3)
+    case, truth = twin.case, twin.truth.initial
+    sim = replace(case.simulation, end_time_s=case.settings.horizon_s, output_interval_s=case.simulation.timestep_s)
+    res = simulate(replace(twin.truth, simulation=sim))
+    marks = []
+    for w in ("lf", "rr"):
+        poly = max(res.tire_marks[w], key=len)
+        marks.append(TireMark(poly[::5, 1], poly[::5, 2], 0.05, w, "yaw", f"mark_{w}"))
+    rest = RestPosition(float(res.state("x_m")[-1]), float(res.state("y_m")[-1]))
+    case = replace(case, evidence=Evidence((rest, *marks)))
+    off = replace(truth, x_m=truth.x_m + 3.0, y_m=truth.y_m - 1.0, heading_rad=truth.heading_rad + math.radians(20))
+    back = _aligned(case, simulate(replace(twin.truth, initial=off, simulation=sim)), off)
+    assert math.hypot(back.x_m - truth.x_m, back.y_m - truth.y_m) < 0.1
+    assert abs(math.degrees(back.heading_rad - truth.heading_rad)) < 0.2
+
+
+def test_yaw_marks_without_a_track_start_the_solve_in_the_spin():
+    """The yaw_marks twin (a spin surveyed as two yaw marks and the rest, no video): the guess from the
+    problem's own tables slides straight; the scene hypotheses (a steer step at four speeds, each run
+    laid over the marks and rest) find the spin: the first start turns through the truth's 194 deg to
+    within 15 deg, at the truth's speed to 5 %."""
+    import json
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
+    case = edsvs_opt.load_case(folder / "yaw_marks.toml")
+    truth = json.loads((folder / "yaw_marks_truth.json").read_text())
+    nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
+    g = initial_guess(case, nodes)
+    case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, g, nodes), nodes))
+    profs = profiles(case)
+    C = np.stack([control_guess(case, p, g, nodes) for p in profs])
+    starts = hypothesis_starts(case, profs, g, C, nodes)
+    first = starts[0][0]
+    assert len(starts) == 2 and first is not g
+    assert abs(math.degrees(first["psi_rad"][-1] - g["psi_rad"][-1])) > 90  # the guess did not spin
+    assert abs(math.degrees(first["psi_rad"][-1]) - truth["truth_simulation"]["final_state"]["heading_deg"]) < 15
+    assert first["u_mps"][0] == pytest.approx(truth["initial_speed"]["mps"], rel=0.05)

@@ -379,6 +379,52 @@ def _run(case: Case, profiles: tuple[Profile, ...], tables: dict[str, Table], in
     return res if res.termination in ("end_time", "at_rest") else None
 
 
+SCENE_SPEED_FACTORS = (0.8, 1.0, 1.25, 1.5)
+"""Without a track, the hypotheses also try these shares of the guess's initial speed (a guess that
+slides straight along yaw marks is slow: its path is shorter than a spin's)."""
+ALIGN_SCALES = (math.radians(5.0), 2.0, 2.0)
+"""Scales of the rigid alignment of a scene hypothesis: its turn (rad) and shift (m)."""
+
+
+def _aligned(case: Case, res: Any, init: Any) -> Any:
+    """``init`` turned about its own position and moved (a rigid motion of the road plane) so that its
+    run ``res`` lies over the surveyed marks and the rest position: a least-squares fit
+    (:func:`_levenberg_marquardt`) of each survey point against its nearest point of the moved wheel
+    path, and of the moved run's end against the rest; exact on a level road, where a moved run is
+    the run from the moved start. No exact run is repeated."""
+    from .evidence import RestPosition, TireMark, body_point
+
+    t, X, Y, P = res.time_s, res.state("x_m"), res.state("y_m"), res.state("psi_rad")
+    x0, y0 = init.x_m, init.y_m
+    nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
+    ev = case.evidence.resolved(case.vehicle, RunContext.of_run(res, {}, case.settings.horizon_s), nodes)
+    marks = [m for m in ev.terms if isinstance(m, TireMark)]
+    rest = ev.first(RestPosition)
+
+    def moved(v: np.ndarray) -> RunContext:
+        c, s = math.cos(v[0]), math.sin(v[0])
+        states = {f: res.state(f) for f in IX}
+        states |= {"x_m": x0 + v[1] + c * (X - x0) - s * (Y - y0), "y_m": y0 + v[2] + s * (X - x0) + c * (Y - y0),
+                   "psi_rad": P + v[0]}
+        return RunContext(t, states, {}, case.settings.horizon_s)
+
+    def residuals(v: np.ndarray) -> np.ndarray:
+        ctx, out = moved(v), []
+        for m in marks:
+            tj, _ = m._nearest(m.wheel_offset_m, ctx)
+            px, py = body_point(NUMPY, *ctx.pose(tj), m.wheel_offset_m)
+            out += [(px - m.x_m) / m.sigma_m, (py - m.y_m) / m.sigma_m]
+        if rest is not None:
+            xe, ye, _ = ctx.pose(np.array([t[-1]]))
+            out += [(xe - rest.x_m) / rest.sigma_position_m, (ye - rest.y_m) / rest.sigma_position_m]
+        return np.concatenate(out) if out else np.zeros(0)
+
+    if not marks and rest is None:
+        return init
+    v = _levenberg_marquardt(residuals, np.zeros(3), np.array(ALIGN_SCALES), START_ITERATIONS)
+    return replace(init, x_m=float(x0 + v[1]), y_m=float(y0 + v[2]), heading_rad=float(init.heading_rad + v[0]))
+
+
 HYPOTHESIS_REFINED = 3
 """The best few grid hypotheses refined by :func:`_refine` before the best of all is chosen."""
 REFINE_STEPS = (math.radians(1.5), 0.08, 0.08, 1.0, math.radians(3.0))
@@ -583,20 +629,30 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     skid = _skid_mark_start(case, profiles, brakes, states, controls, nodes) if brakes else None
     if skid is not None:
         return skid
-    if not brakes or case.evidence.first(Track) is None:
-        return [(states, controls)]
-    veh = case.vehicle
-    mu = min(veh.tires[w].mu_peak for w in ("lf", "rf", "lr", "rr")) * case.surface.friction_factor
-    accel = np.hypot(states["a_long"], states["u_mps"] * states["r_radps"])
-    if np.percentile(accel, 90) < FRICTION_LIMIT_SHARE * mu * G_MPS2:
-        return [(states, controls)]
+    from .evidence import TireMark
+
+    scene = case.evidence.first(Track) is None  # then only yaw marks show the tires at their limit
+    if scene:
+        if steer is None or not any(isinstance(t, TireMark) and t.mark_kind == "yaw" for t in case.evidence.terms):
+            return [(states, controls)]
+    else:
+        if not brakes:
+            return [(states, controls)]
+        veh = case.vehicle
+        mu = min(veh.tires[w].mu_peak for w in ("lf", "rf", "lr", "rr")) * case.surface.friction_factor
+        accel = np.hypot(states["a_long"], states["u_mps"] * states["r_radps"])
+        if np.percentile(accel, 90) < FRICTION_LIMIT_SHARE * mu * G_MPS2:
+            return [(states, controls)]
     init, yaw_rate = _hypothesis_init(case, states)
     base_misfit = _guess_misfit(case, profiles, controls, nodes, init, yaw_rate)
     runs: dict[_Hypothesis, object | None] = {}
 
     def run(h: _Hypothesis) -> object | None:
         if h not in runs:
-            runs[h] = _run(case, profiles, h.tables(steer, brakes), h.start(init))
+            start = h.start(init)
+            runs[h] = _run(case, profiles, h.tables(steer, brakes), start)
+            if scene and runs[h] is not None:  # nothing places the hypothesis: lay its run over the scene
+                runs[h] = _run(case, profiles, h.tables(steer, brakes), _aligned(case, runs[h], start))
         return runs[h]
 
     def score(h: _Hypothesis) -> float:
@@ -605,9 +661,11 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
 
     levels = [(0.0,) * len(brakes)] + [tuple(float(b) for b in np.binary_repr(k, len(brakes))) for k in
                                        range(1, 2 ** len(brakes))]
-    grid = [(_Hypothesis(math.radians(deg), ts, lv, (lag,) * len(brakes)), 0.0)
+    speeds = [init.speed_mps * (f - 1.0) for f in (SCENE_SPEED_FACTORS if scene else (1.0,))]
+    grid = [(_Hypothesis(math.radians(deg), ts, lv, (lag,) * len(brakes), dv=dv), 0.0)
             for deg in (HYPOTHESIS_STEER_DEG if steer is not None else (0.0,))
-            for ts in HYPOTHESIS_ONSETS_S for lag in (0.1, 0.3) for lv in levels]
+            for ts in HYPOTHESIS_ONSETS_S for lag in ((0.1, 0.3) if brakes else (0.1,)) for lv in levels
+            for dv in speeds]
     scored = sorted(((score(h), i, h) for i, (h, _) in enumerate(grid)), key=lambda t: (t[0], t[1]))
     finalists = [(h, m) for m, _, h in scored[:HYPOTHESIS_REFINED] if math.isfinite(m)]
     refined = [_refine(score, h, m) for h, m in finalists]

@@ -218,6 +218,25 @@ CASES = (
         max_iterations=600,
     ),
     Case(
+        name="yaw_marks",
+        title="Yaw marks of a spin, no video",
+        description=("The yaw_to_rest truth (Ford Escort at 50 mph, sharp steer right, rear wheels locked from "
+                     "0.5 s; it spins to rest) surveyed at the scene: the yaw marks of the left front and right rear "
+                     "wheels every 1 m (5 cm) and the rest position and heading (0.3 m, 5 deg); no video, no EDR. "
+                     "Unknown: initial speed, pose and yaw rate, steer; the brake is known."),
+        seed=20240109,
+        prior_offset_mph=-10.0,
+        unknowns=("initial_speed", "initial_x", "initial_y", "initial_heading", "initial_yaw_rate", "steer"),
+        substeps=5,
+        interval_s=0.05,
+        horizon_s=None,
+        rest=RestSpec(sigma_m=0.3, sigma_heading_deg=5.0),
+        marks=MarksSpec(wheels=("lf", "rr"), spacing_m=1.0, sigma_m=0.05, kind="yaw"),
+        expect_termination="at_rest",
+        max_iterations=600,
+        truth="yaw_to_rest",
+    ),
+    Case(
         name="impact_edr",
         title="Braking into an impact, EDR record and point of impact",
         description=("Ford Escort at 45 mph braking from 1.2 s to 50 % lock-up on all wheels, straight; the impact is "
