@@ -151,7 +151,8 @@ def test_notebook_runs_and_its_numbers_are_the_physics(executed):
         # the priors widen it; friction carries the variance, the mass cancels in a locked stop
         assert k["lin_ci"][0] <= k["noise_ci"][0] and k["lin_ci"][1] >= k["noise_ci"][1]
         assert sum(k["shares"].values()) + k["measurement_share"] == pytest.approx(1.0)
-        assert k["shares"]["surface.friction_factor"] > 0.95 and k["shares"]["vehicle.mass"] < 0.01
+        # (the survey's few per cent: where the slide began, placed by the marks' ends to sigma_ends)
+        assert k["shares"]["surface.friction_factor"] > 0.85 and k["shares"]["vehicle.mass"] < 0.01
         # the re-solves' spread is the linearised one, give or take 60 draws' sampling
         assert k["converged"] == k["samples"] == 60
         assert k["mc_par_sd"] == pytest.approx(k["lin_par_sd"], rel=0.2)
