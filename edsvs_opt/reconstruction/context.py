@@ -209,6 +209,11 @@ class NodeContext:
         f = _length_function(i0, i1 - i0 + 1, dt, tuple(offset), marked)
         return f(F, u, v, r, lo, hi)
 
+    def start_flag(self, wheel: str) -> Any:
+        """The wheel's mark flag at t = 0 (0 where the terms asked for no flag there)."""
+        row, cols = self._flags.get(wheel, (None, []))
+        return row[cols.index(0)] if 0 in cols else 0.0
+
     def end(self, q: str) -> Any:
         """Quantity ``q`` at the horizon's end."""
         xe = self.X[:, -1]
@@ -280,6 +285,9 @@ class RunContext:
         C = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (g[1:] + g[:-1]))])
         lo, hi = (float(np.clip(x, window[0], window[1])) for x in (lo, hi))
         return float(np.interp(hi, t, C) - np.interp(lo, t, C))
+
+    def start_flag(self, wheel: str) -> float:
+        return float(np.interp(0.0, self.t, self.flags[wheel])) if self.flags is not None else 0.0
 
     def end(self, q: str) -> float:
         return float(self._at(q, np.array([self.horizon_s]))[0])

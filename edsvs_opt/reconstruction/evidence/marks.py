@@ -86,10 +86,10 @@ class TireMark(Term):
         The surveyed start and end are where the wheel began and stopped leaving a mark (``ends`` in the
         file; false for a mark surveyed in part): three residuals of length, m, each of sigma
         ``sigma_ends_m``: the ground the wheel covered with its mark flag on in the
-        :data:`ENDS_WINDOW_S` before the first survey point (less the ground from that point to the
-        motion's start where the point lies behind it: signed, so smooth where they meet), with it
-        off between the first and last point, and with it on in the :data:`ENDS_WINDOW_S` after the
-        last (zero at rest).
+        :data:`ENDS_WINDOW_S` before the first survey point, with it off between the first and last
+        point, and with it on in the :data:`ENDS_WINDOW_S` after the last (zero at rest). Where the
+        first point lies behind the motion's start, the ground between counts with the start's flag:
+        its marked share off the first length, its unmarked share on the second.
     sigma_ends_m : float
         ``sigma_ends`` in the file: how sharply the survey places the mark's ends (a skid mark begins
         faint), m.
@@ -256,9 +256,12 @@ class TireMark(Term):
         t0, t1 = ctx.decision(names[0]), ctx.decision(names[-1])
         w, off, W = self._wheel(), self._offset(), ENDS_WINDOW_S
         u, v, r = (ctx.value(q, np.zeros(1))[0] for q in ("u_mps", "v_mps", "r_radps"))
-        before = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off)  # the first point behind the start
-        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)) - before,
-                             ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False),
+        # a first point behind the motion's start: the ground from it to the start, its flag the start's
+        # (as the pose continues the first interval), marked ground against the survey's start, the rest
+        # unmarked within the mark; so each length is smooth where the path time crosses 0
+        before, f0 = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off), ctx.start_flag(w)
+        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)) - f0 * before,
+                             ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False) + (1 - f0) * before,
                              ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
 
     def decisions(self, settings: Any) -> list[Decision]:
