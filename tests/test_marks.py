@@ -300,10 +300,19 @@ def test_a_first_point_behind_the_start_costs_its_unmarked_ground_as_one_ahead_i
     and -4 m, smooth through zero."""
     veh = _escort()
     run = _flagged_run(20.0, on_from=0.0, on_until=2.1)
-    mark = _mark_of(run, veh.wheel_position_m("lf"), np.linspace(0.3, 1.5, 8), wheel="lf").resolved(
+    mark = _mark_of(run, veh.wheel_position_m("lf"), np.linspace(0.1, 1.5, 8), wheel="lf").resolved(
         veh, run, np.linspace(0.0, 2.0, 41))
+    assert mark.decisions(ReconstructionSettings(("initial_speed",), horizon_s=2.0, intervals=40))[0].lower == -0.5
     names = [f"mark1_t{j}" for j in range(mark.n)]
     for t0, want in ((0.2, 4.0), (-0.2, -4.0), (0.0, 0.0)):
         ctx = RunContext(run.t, run.states, {**dict.fromkeys(names, 1.0), names[0]: t0, names[-1]: 1.5},
                          run.horizon_s, flags=run.flags)
         assert mark._ends(ctx)[0] == pytest.approx(want, abs=20.0 * 2.0 / 400)
+        assert mark._ends(ctx)[1] == pytest.approx(0.0, abs=20.0 * 2.0 / 400)
+    # not marking at the start (flags from 0.5 s): the 4 m before the start are unmarked ground within
+    late = _flagged_run(20.0, on_from=0.5, on_until=2.1)
+    ctx = RunContext(late.t, late.states, {**dict.fromkeys(names, 1.0), names[0]: -0.2, names[-1]: 1.5},
+                     late.horizon_s, flags=late.flags)
+    before, within, _ = mark._ends(ctx)
+    assert before == pytest.approx(0.0, abs=1e-9)
+    assert within == pytest.approx(4.0 + 20.0 * 0.5, abs=20.0 * 2.0 / 400)
