@@ -255,14 +255,16 @@ class TireMark(Term):
         names = self._times()
         t0, t1 = ctx.decision(names[0]), ctx.decision(names[-1])
         w, off, W = self._wheel(), self._offset(), ENDS_WINDOW_S
-        u, v, r = (ctx.value(q, np.zeros(1))[0] for q in ("u_mps", "v_mps", "r_radps"))
         # a first point behind the motion's start: the ground from it to the start, its flag the start's
         # (as the pose continues the first interval), marked ground against the survey's start, the rest
         # unmarked within the mark; so each length is smooth where the path time crosses 0
-        before, f0 = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off), ctx.start_flag(w)
-        return ctx.m.vertcat(ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0)) - f0 * before,
-                             ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False) + (1 - f0) * before,
-                             ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
+        first = ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0))
+        within = ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False)
+        if a0 <= 0.0:  # the first path time may lie before the start (its window begins there)
+            u, v, r = (ctx.value(q, np.zeros(1))[0] for q in ("u_mps", "v_mps", "r_radps"))
+            before, f0 = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off), ctx.start_flag(w)
+            first, within = first - f0 * before, within + (1 - f0) * before
+        return ctx.m.vertcat(first, within, ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
 
     def decisions(self, settings: Any) -> list[Decision]:
         T = settings.horizon_s
