@@ -108,6 +108,14 @@ START_ITERATIONS = 20
 """Levenberg-Marquardt iterations of that fit, at most (each a few exact runs)."""
 
 
+def _first_edr_speed(case: Case) -> float | None:
+    """The EDR's first finite speed sample, m/s, or None without one."""
+    edr = case.evidence.first(EdrRecord)
+    if edr is None or edr.speed is None or not np.isfinite(edr.speed.values).any():
+        return None
+    return float(edr.speed.values[np.isfinite(edr.speed.values)][0])
+
+
 def _fitted_start(case: Case, init: Any, sim: Any) -> Any:
     """The initial state whose exact run with the problem's own tables fits the evidence best, from the
     user's: the speed from the first EDR speed or else a golden-section search (:data:`SPEED_SEARCH`),
@@ -126,9 +134,9 @@ def _fitted_start(case: Case, init: Any, sim: Any) -> Any:
         return math.inf if r is None else float(r @ r)
 
     unknown = case.settings.unknowns
-    edr = case.evidence.first(EdrRecord)
-    if edr is not None and edr.speed is not None and np.isfinite(edr.speed.values).any():
-        init = replace(init, speed_mps=float(edr.speed.values[np.isfinite(edr.speed.values)][0]))
+    first_edr = _first_edr_speed(case)
+    if first_edr is not None:
+        init = replace(init, speed_mps=first_edr)
     elif "initial_speed" in unknown:
         lo_f, hi_f, runs = SPEED_SEARCH
         best, f_best = _golden(lambda v: misfit(replace(init, speed_mps=v)), lo_f * init.speed_mps,
@@ -571,9 +579,9 @@ def _skid_mark_start(case: Case, profiles: tuple[Profile, ...], brakes: list[Pro
     lag = 0.1
     onset = max(t_lock - lag, 0.0)
     if case.evidence.first(Track) is None:  # nothing but the marks places the car: scan the lock's time
-        edr = case.evidence.first(EdrRecord)
-        if edr is not None and edr.speed is not None and np.isfinite(edr.speed.values).any():
-            init = replace(init, speed_mps=float(edr.speed.values[np.isfinite(edr.speed.values)][0]))
+        first_edr = _first_edr_speed(case)
+        if first_edr is not None:
+            init = replace(init, speed_mps=first_edr)
         scan = []
         for lv in dict.fromkeys((levels, (1.0,) * len(brakes))):  # the marking wheels' profiles locked, or all
             for t in np.arange(lag, case.settings.horizon_s - lag, LOCK_SCAN_S):
