@@ -82,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
                 traceback.print_exc()
                 row = {"family": fam, "seed": seed, "solved": False, "z": math.nan, "covered": False,
                        "iterations": 0, "solve_s": math.nan, "build_s": math.nan, "status": repr(exc)[:80],
-                       "truth_mps": math.nan, "estimate_mps": math.nan, "sd_mps": math.nan, "replay_m": math.nan}
+                       "truth_mps": math.nan, "estimate_mps": math.nan, "sd_mps": math.nan, "replay_m": math.nan,
+                       "stages": []}
                 twin = None
             rows.append(row)
             print(f"{fam:17s} {seed:3d} {'ok ' if row['solved'] else 'FAIL'} truth {row['truth_mps']:6.2f} est "

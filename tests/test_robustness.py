@@ -35,6 +35,7 @@ def test_fresh_case_solves_and_its_interval_holds_the_truth(family, seed):
     assert row["covered"], (twin.description, row)
     assert 0 < row["sd_mps"] < 0.05 * twin.initial_speed_mps
     assert rec.replay_max_deviation_m() < 1.0
+    assert sum(st[2] for st in row["stages"]) == row["iterations"] and row["stages"][-1][3]
 
 
 def test_cases_are_reproducible_and_name_the_users_unknowns():
