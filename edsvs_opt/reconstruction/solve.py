@@ -247,7 +247,8 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         eps = schedule[k]
         # the stages before the last only warm-start it: they get the (lower) stage limit
         last = k == len(schedule) - 1
-        solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations))
+        solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations),
+                           warm_start=not last)
         scale, params, lbw, ubw, w0 = _vectors(tx, case, eps, guess, C0)
         start_w = (w0 if w is None else w) / scale
         kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,

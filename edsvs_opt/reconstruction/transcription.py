@@ -39,6 +39,9 @@ NX = len(STATES)
 PRIOR_TIME_S = 0.05
 """Time unit of the input-rate prior: the prior adds ``integral (dc/dt / rate_scale)^2 dt / 0.05 s``, i.e.
 each 0.05 s of input history weighs like one observation whose sigma is the rate scale."""
+WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
+"""IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
+scales), in a homotopy stage before the last."""
 THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
@@ -316,13 +319,21 @@ class Transcription:
             cols += idx
         return ca.DM(ca.Sparsity.triplet(self.N * nd, self.n_w, rows, cols), 1.0)
 
-    def solver(self, print_level: int = 0, max_iterations: int | None = None) -> Any:
-        """The IPOPT solver (built once per print level and iteration limit; default the settings')."""
-        key = print_level if max_iterations is None else (print_level, max_iterations)
+    def solver(self, print_level: int = 0, max_iterations: int | None = None, warm_start: bool = False) -> Any:
+        """The IPOPT solver (built once per print level, iteration limit and kind; default the settings').
+
+        ``warm_start``: for a homotopy stage that only starts the next one, converged at
+        :data:`WARM_START_TOL` and :data:`WARM_START_GAP`: its solution is a
+        start, and driving the barrier further down there only spends iterations (and, near a lock-up
+        boundary, can throw a nearly converged stage into restoration)."""
+        key = (print_level, max_iterations, warm_start)
         if key not in self.solvers:
             ipopt = {**self.opts["ipopt"], "print_level": print_level}
             if max_iterations is not None:
                 ipopt["max_iter"] = max_iterations
+            if warm_start:
+                ipopt |= {"tol": WARM_START_TOL, "compl_inf_tol": WARM_START_TOL,
+                          "constr_viol_tol": WARM_START_GAP}
             self.solvers[key] = ca.nlpsol("reconstruction", "ipopt", self.nlp, {**self.opts, "ipopt": ipopt})
         return self.solvers[key]
 
