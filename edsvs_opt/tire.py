@@ -155,6 +155,7 @@ def tire_forces(
     if alpha_acute is None:
         alpha_acute = acute_slip_angle(ops, cos_a, sin_a)
     mu_mod = ops.max(tp.mu_p * (1.0 - MU_SLIP_ANGLE_GAIN * alpha_acute), tp.mu_s * abs_cos)
+    f_max = mu_mod * fz_pos_g
 
     # Rolling: slip S = (mu_x / mu_p) mu_slip and the rolloff of the lateral force.
     def rolloff_at(abs_fx: Any) -> Any:
@@ -176,13 +177,10 @@ def tire_forces(
     else:
         fx_abs, fy_abs = fx_lock, fy_lock
 
-    # Locked or spinning when |F_x| >= F_max and a force is attempted at all. A 100 % lock-up demand
-    # (|F_x| = mu_p F_z, the largest F_max) locks at any slip angle; its tie with F_max at alpha = 0 is
-    # shifted to the locked side (the ops' tie: rounding, and the smooth twin's width), while the
-    # margin against F_max is not, so that at partial demands the smooth twin locks where the exact
-    # model does.
-    ratio_fx = abs_fx_att * inv_fz
-    lock_margin = ops.max(ratio_fx - mu_mod, ratio_fx - tp.mu_p + ops.tie)
+    # Locked or spinning when |F_x| >= F_max (a 100 % lock-up demand equals F_max at alpha = 0: the
+    # ops' tie shift keeps that tie locked despite rounding, and in the smooth twin) and a force is
+    # attempted at all.
+    lock_margin = (abs_fx_att - f_max) * inv_fz + ops.tie
     locked = ops.indicator(lock_margin) * ops.positive(abs_fx_att)
     fx = fx_roll + (fx_abs - fx_roll) * locked
     fy = fy_roll + (fy_abs - fy_roll) * locked

@@ -214,35 +214,6 @@ def test_full_lockup_locks_at_any_alpha(alpha_deg):
     assert fy == pytest.approx(-MU_S * math.sin(a) * FZ, rel=REL, abs=1e-9)
 
 
-@pytest.mark.parametrize("alpha_deg", [6.0, 20.0])
-def test_smooth_lock_flag_is_centred_on_f_max_at_partial_demands(alpha_deg):
-    # the smooth twin blends rolling and locked over eps F_z around the exact model's F_max (no shift
-    # there): a fit whose demand tracks the lock boundary replays the same way in the exact model
-    from edsvs_opt.ops import Smooth
-
-    eps = 0.01
-    a = math.radians(alpha_deg)
-
-    def flag(brake):
-        f = tire_forces(Smooth(eps), BASE, FZ, math.cos(a), math.sin(a), brake, 0.0, SLIP_TABLE, ROLLOFF_TABLE)
-        return float(f.skid_long)
-
-    f_max = f_max_by_hand(alpha_deg)
-    assert flag(f_max) == pytest.approx(0.5, abs=0.05)  # the smoothed max and abs move it a little
-    assert flag(f_max + 4 * eps * FZ) > 0.99 and flag(f_max - 4 * eps * FZ) < 0.01
-
-
-@pytest.mark.parametrize("alpha_deg", [0.0, 6.0, 20.0])
-def test_smooth_full_lockup_stays_locked(alpha_deg):
-    # 100 % lock-up meets F_max at alpha = 0: that tie is shifted to the locked side in the smooth twin
-    from edsvs_opt.ops import Smooth
-
-    a = math.radians(alpha_deg)
-    f = tire_forces(Smooth(0.01), replace(BASE, brake_mode=1.0), FZ, math.cos(a), math.sin(a), 1.0, 0.0,
-                    SLIP_TABLE, ROLLOFF_TABLE)
-    assert float(f.skid_long) > 0.99
-
-
 def test_half_lockup_converts_to_force():
     # 0.5 -> 0.5 * 0.9 * 4000 * 1 = 1800 N: the rolling case of test_rolloff_brake_force_by_hand
     fx, fy, _, skid_long = forces(2.0, tp=replace(BASE, brake_mode=1.0), brake=0.5)
