@@ -114,6 +114,22 @@ def test_stages_before_the_last_only_warm_start_it(truth):
     assert abs(rec.initial_speed_mps - truth.output("speed_mps")[0]) < 1e-3
 
 
+def test_a_warm_start_stage_stops_at_its_looser_tolerance(truth, monkeypatch):
+    # the stage before the last stops at WARM_START_TOL: fewer iterations there, the same answer
+    from edsvs_opt.reconstruction import solve as solve_mod
+
+    pr = _problem(truth, intervals=40, smoothing=(0.05, 0.01))
+    warm = edsvs_opt.reconstruct(pr)
+    real = solve_mod.Transcription.solver
+    monkeypatch.setattr(solve_mod.Transcription, "solver",
+                        lambda self, print_level=0, max_iterations=None, warm_start=False:
+                        real(self, print_level, max_iterations, False))
+    tight = edsvs_opt.reconstruct(pr)
+    assert warm.success and tight.success
+    assert warm.stages[0]["iterations"] < tight.stages[0]["iterations"]
+    assert warm.initial_speed_mps == pytest.approx(tight.initial_speed_mps, abs=1e-4)
+
+
 def test_initial_sideslip_bound_is_enforced(truth):
     # the truth starts with no sideslip; a bound of [0.01, 0.02] rad must hold it at 0.01, active
     pr = _problem(truth, intervals=40)
@@ -227,8 +243,8 @@ def _last_stage_fails(monkeypatch, times: int) -> None:
 
     real, calls = solve_mod.Transcription.solver, []
 
-    def solver(self, print_level=0, max_iterations=None):
-        s = real(self, print_level, max_iterations)
+    def solver(self, print_level=0, max_iterations=None, warm_start=False):
+        s = real(self, print_level, max_iterations, warm_start)
         if max_iterations is None:  # the last stage's solver
             calls.append(1)
             return _Failing(s) if len(calls) <= times else s
