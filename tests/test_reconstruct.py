@@ -71,6 +71,20 @@ def test_iterations_and_a_second_solve_does_not_rebuild(truth, noise_free):
     np.testing.assert_allclose(again.C, noise_free.C, rtol=1e-9, atol=1e-12)
 
 
+def test_the_process_keeps_a_bounded_number_of_built_layouts(truth, monkeypatch):
+    # the least recently used built NLP is dropped: a loop over many layouts stays within memory
+    from edsvs_opt.reconstruction import solve as solve_mod
+
+    monkeypatch.setattr(solve_mod, "TRANSCRIPTIONS_KEPT", 1)
+    monkeypatch.setattr(solve_mod, "_CACHE", type(solve_mod._CACHE)())
+    a, b = _problem(truth, intervals=20), _problem(truth, intervals=21)
+    ta = solve_mod.transcription(a, compile=False)
+    assert solve_mod.transcription(a, compile=False) is ta
+    tb = solve_mod.transcription(b, compile=False)
+    assert list(solve_mod._CACHE.values()) == [tb]
+    assert solve_mod.transcription(a, compile=False) is not ta
+
+
 def test_shooting_states_equal_a_replay_of_the_same_model(noise_free):
     rec = noise_free
     tx = rec.transcription

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import replace
 from typing import Any, Callable
 
@@ -23,7 +24,11 @@ from .transcription import Transcription, layout_key
 from .unknowns import profiles
 from .uncertainty import covariance
 
-_CACHE: dict[tuple[str, bool], Transcription] = {}
+_CACHE: OrderedDict[tuple[str, bool], Transcription] = OrderedDict()
+TRANSCRIPTIONS_KEPT = 8
+"""Built NLPs kept in the process, the least recently used dropped first: one holds its CasADi graphs
+and solvers (up to a gigabyte for a scene with marks), so a loop over many layouts would otherwise
+grow until the machine runs out of memory (the compiled libraries stay cached on disk)."""
 WINDOW_MOVES = 2
 """Times a solve is repeated with its search windows (a mark's path times) moved to where the last
 solution put them, when it ended at a window's edge."""
@@ -36,9 +41,13 @@ STATE_SCALE_FLOOR = {"x_m": 10.0, "y_m": 10.0, "psi_rad": 1.0, "u_mps": 5.0, "v_
 def transcription(case: Case, compile: bool = True) -> Transcription:
     """The built NLP for the case's layout, from the in-process cache when it was built before."""
     key = (layout_key(case), compile)
-    if key not in _CACHE:
-        _CACHE[key] = Transcription(case, compile)
-    return _CACHE[key]
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    _CACHE[key] = tx = Transcription(case, compile)
+    while len(_CACHE) > TRANSCRIPTIONS_KEPT:
+        _CACHE.popitem(last=False)
+    return tx
 
 
 def _check(case: Case) -> None:
