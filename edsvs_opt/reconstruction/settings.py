@@ -36,6 +36,9 @@ HESSIANS = ("exact", "gauss-newton")
 Gauss-Newton ``J^T J`` of the evidence alone (cheaper per iteration; cycles where the multipliers'
 curvature matters)."""
 
+RATE_PRIORS = ("quadratic", "huber")
+"""Shapes of the brake and throttle rate prior (``reconstruction.rate_prior``)."""
+
 BRAKE_GROUPS = ("all", "axle", "wheel")
 """How brake (and throttle) unknowns are shared among wheels: one profile, one per axle, one per wheel."""
 
@@ -68,6 +71,11 @@ class ReconstructionSettings:
         Prior scale of input rates per profile: steer rad/s, brake 1/s (lock-up) or N/s, throttle N/s.
         The regularisation adds ``integral (dc/dt / scale)^2 dt / 0.05 s`` per profile (independent of
         the control grid).
+    rate_prior : {'quadratic', 'huber'}
+        Shape of the brake and throttle rate prior (the steer's stays quadratic): 'quadratic' charges a
+        step by its steepness (a lock-up in 0.05 s four times one in 0.2 s); 'huber' is quadratic
+        below :data:`~.transcription.HUBER_RATE_SHARE` of the rate scale and linear above, so a step
+        costs about its height however sharp (see :func:`~.transcription.rate_prior_rows`).
     bounds : dict name -> (lo, hi)
         Tightened bounds (SI) of unknowns.
     max_iterations, stage_max_iterations : int
@@ -92,6 +100,7 @@ class ReconstructionSettings:
     brake_groups: str = "axle"
     smoothing: tuple[float, ...] = (0.05, 0.01)
     rate_scales: dict = field(default_factory=dict)
+    rate_prior: str = "quadratic"
     bounds: dict = field(default_factory=dict)
     max_iterations: int = 200
     stage_max_iterations: int = 200
@@ -132,6 +141,9 @@ class ReconstructionSettings:
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise InputError(f"reconstruction.{k} = {v!r}: expected an integer {lo}..{hi}",
                                  field=f"reconstruction.{k}")
+        if self.rate_prior not in RATE_PRIORS:
+            raise InputError(f"reconstruction.rate_prior = {self.rate_prior!r}: expected one of "
+                             f"{', '.join(repr(k) for k in RATE_PRIORS)}", field="reconstruction.rate_prior")
         if self.controls not in ("linear", "constant"):
             raise InputError(f"reconstruction.controls = {self.controls!r}: expected 'linear' or 'constant'",
                              field="reconstruction.controls")
@@ -284,7 +296,7 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
     kw["horizon_s"] = simulation_end_time if horizon is None else horizon
     if sec.has("tolerance"):  # checked by the dataclass, shown as written
         kw["tolerance"] = sec.raw("tolerance")
-    for k in (*INTEGERS, "controls", "brake_groups", "hessian"):  # checked by the dataclass
+    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "rate_prior"):  # checked by the dataclass
         if sec.has(k):
             kw[k] = sec.raw(k)
     if sec.has("rate_scales"):

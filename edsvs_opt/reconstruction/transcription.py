@@ -39,6 +39,9 @@ NX = len(STATES)
 PRIOR_TIME_S = 0.05
 """Time unit of the input-rate prior: the prior adds ``integral (dc/dt / rate_scale)^2 dt / 0.05 s``, i.e.
 each 0.05 s of input history weighs like one observation whose sigma is the rate scale."""
+HUBER_RATE_SHARE = 0.25
+"""Where the pseudo-Huber rate prior (``rate_prior = 'huber'``) turns from quadratic to linear: at this
+share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
 """IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
 scales), in a homotopy stage before the last."""
@@ -153,8 +156,8 @@ class Transcription:
         # input-rate prior: integral of (dc/dt / scale)^2 dt / PRIOR_TIME_S, one row per interval and profile
         reg = []
         for j, prof in enumerate(self.profiles):
-            d = (C[j, 1:] - C[j, :-1]) / (h * prof.rate_scale) * math.sqrt(h / PRIOR_TIME_S)
-            reg.append(d.T)
+            huber = rec.rate_prior == "huber" and prof.name != "steer"
+            reg.append(rate_prior_rows(C[j, 1:] - C[j, :-1], h, prof.rate_scale, huber).T)
         r_reg = ca.vertcat(*reg) if reg else ca.MX(0, 1)
         r_ev_z = ca.vertcat(*res)  # of the mark flags' symbols zf (where marks read flags)
         self.n_evidence = r_ev_z.numel()
@@ -348,6 +351,22 @@ class Transcription:
             lo.append(np.array([self.slip_bounds[0]]))
             hi.append(np.array([self.slip_bounds[1]]))
         return np.concatenate(lo), np.concatenate(hi)
+
+
+def rate_prior_rows(dc: Any, h: float, rate_scale: float, huber: bool = False) -> Any:
+    """Residual rows of the input-rate prior for control steps ``dc`` over intervals of ``h`` s (CasADi
+    or numbers): their squares sum to ``integral rho(dc/dt / rate_scale) dt / PRIOR_TIME_S``.
+
+    ``rho(q) = q^2`` (quadratic), or with ``huber`` the pseudo-Huber ``rho(q) = 2 delta^2 (sqrt(1 +
+    (q / delta)^2) - 1)``, ``delta`` = :data:`HUBER_RATE_SHARE`: ``q^2`` for small rates, ``2 delta |q|``
+    for large ones, so that a step costs about ``2 delta |step| / (rate_scale PRIOR_TIME_S)`` whatever
+    its steepness. Each row is ``q sqrt(h / PRIOR_TIME_S)``, times ``sqrt(2 / (1 + sqrt(1 + (q /
+    delta)^2)))`` for the pseudo-Huber (smooth at ``q = 0``)."""
+    q = dc / (h * rate_scale)
+    d = q * math.sqrt(h / PRIOR_TIME_S)
+    if huber:
+        d = d * ca.sqrt(2.0 / (1.0 + ca.sqrt(1.0 + (q / HUBER_RATE_SHARE) ** 2)))
+    return d
 
 
 def layout_key(case: Case) -> str:
