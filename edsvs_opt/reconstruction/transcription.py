@@ -153,7 +153,7 @@ class Transcription:
             res.append((wrap(ca, d) if ob.angle else d) / sg)
             obs_parts.extend([o, sg])
             flagged.append(zf.numel() > 0 and ca.depends_on(predicted[ob.name], zf))
-        # input-rate prior: integral of (dc/dt / scale)^2 dt / PRIOR_TIME_S, one row per interval and profile
+        # input-rate prior (rate_prior_rows): one row per interval and profile
         reg = []
         for j, prof in enumerate(self.profiles):
             huber = rec.rate_prior == "huber" and prof.name != "steer"
