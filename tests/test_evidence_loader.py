@@ -398,7 +398,7 @@ def test_empty_evidence(tmp_path):
     ("smoothing", "0.05", "'0.05'"), ("max_iterations", 0, "= 0:"), ("load_iterations", 51, "= 51:"),
     ("stage_max_iterations", 0, "= 0:"), ("stage_max_iterations", 2.5, "2.5"),
     ("tolerance", 0, "= 0:"),
-    ("tolerance", "1e-8", "'1e-8'"), ("hessian", "newton", "'newton'"),
+    ("tolerance", "1e-8", "'1e-8'"), ("hessian", "newton", "'newton'"), ("approach", 1, "= 1:"),
 ])
 def test_bad_reconstruction_values(tmp_path, key, value, shown):
     e = error(tmp_path, changed(f"reconstruction.{key}", value))

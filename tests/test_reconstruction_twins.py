@@ -84,4 +84,16 @@ def test_skid_marks_with_an_unknown_braking_onset():
     # no braking where the track shows none (before 0.6 s); locked from the marks' start to the rest
     brake, t = rec.profile("brake"), rec.node_times_s
     assert brake[t < 0.6].max() < 0.05
-    assert brake[(t >= t_mark + 0.1) & (t <= truth["truth_simulation"]["termination_time_s"] - 0.3)].min() > 0.99
+    locked = (t >= t_mark + 0.1) & (t <= truth["truth_simulation"]["termination_time_s"] - 0.3)
+    assert brake[locked].min() > 0.99
+    # the lock binds there (IPOPT's multipliers): the covariance holds those nodes, their sd is 0
+    from edsvs_opt.reconstruction.solve import decision_bounds
+    from edsvs_opt.reconstruction.uncertainty import held
+
+    tx = rec.transcription
+    lo, hi = decision_bounds(tx, rec.case)
+    fixed = held(rec.w / rec.scale, lo / rec.scale, hi / rec.scale, rec.bound_multipliers)
+    j = [p.name for p in tx.profiles].index("brake")
+    nodes = tx.n_x + j + len(tx.profiles) * np.arange(tx.nc_nodes)
+    assert np.all(fixed[nodes][locked])
+    assert np.all(rec.covariance.control_sd[j][fixed[nodes]] < 1e-9)

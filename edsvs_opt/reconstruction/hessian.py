@@ -21,6 +21,7 @@ them (``hess_core``) after a forward pass of ``sub_sens``, the interval Jacobian
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from ..layout import INPUTS
 from .interval import NX, IntervalLayout, substep_functions
@@ -138,3 +139,62 @@ def hessian_function(lay: IntervalLayout, sub_sens: ca.Function | None = None,
     H = sum(core(X_sub, S_sub, c0, c1, theta, ufix, pfix, h, lam, mu) for core in cores)
     return ca.Function("hess_phi", [x, c0, c1, theta, ufix, pfix, h, lam, mu], [H],
                        ["x", "c0", "c1", "theta", "ufix", "pfix", "h", "lam", "mu"], ["H"])
+
+
+class ProjectedHessian(ca.Callback):
+    """IPOPT's ``hess_lag`` with every shooting interval's block projected onto the PSD cone.
+
+    The Hessian of the Lagrangian is ``H_rest + D P^T diag(B_k) P D`` (:class:`~.transcription.Transcription`):
+    the objective's and small constraints' part, and the interval blocks ``B_k`` (:func:`hessian_function`,
+    unscaled) gathered by ``P`` and scaled by ``D``. Each block is scaled, ``B = D_k B_k D_k``, symmetrised
+    and replaced by ``V max(Lambda, 0) V^T`` of its eigendecomposition (acados' ``PROJECT``
+    regularisation), then unscaled: the block-diagonal part is then positive semidefinite, and IPOPT
+    needs no inertia correction for it. The first-order conditions, and so the solution, are not changed.
+
+    Parameters
+    ----------
+    blocks : casadi.Function
+        ``(x, p, lam_f, lam_g) -> B``: the blocks side by side, ``nd x N nd``.
+    assemble : casadi.Function
+        ``(x, p, lam_f, lam_g, B) -> triu(H)`` for given blocks.
+    index : ndarray of int, shape (N, nd)
+        The decision-vector index of each block's rows (the scales are ``p[:n_w][index]``).
+    """
+
+    def __init__(self, blocks: ca.Function, assemble: ca.Function, index: np.ndarray) -> None:
+        ca.Callback.__init__(self)
+        self.blocks, self.assemble, self.index = blocks, assemble, np.asarray(index)
+        self.construct("nlp_hess_l", {})
+
+    def get_n_in(self) -> int:
+        return 4
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ("x", "p", "lam_f", "lam_g")[i]
+
+    def get_name_out(self, i: int) -> str:
+        return "hess"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return self.blocks.sparsity_in(i)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return self.assemble.sparsity_out(0)
+
+    def eval(self, arg: list) -> list:
+        N, nd = self.index.shape
+        B = np.asarray(self.blocks(*arg)).reshape(nd, N, nd).transpose(1, 0, 2)
+        sc = np.asarray(arg[1]).ravel()[self.index]  # the decisions' scales, block by block
+        return [self.assemble(*arg, ca.DM(project_psd(B, sc).transpose(1, 0, 2).reshape(nd, N * nd)))]
+
+
+def project_psd(B: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """The blocks ``B`` (``K x n x n``) with ``diag(scale_k) B_k diag(scale_k)`` projected onto the PSD
+    cone (negative eigenvalues set to 0), in ``B``'s own units."""
+    S = scale[:, :, None] * scale[:, None, :]
+    Bs = S * 0.5 * (B + B.transpose(0, 2, 1))
+    lam, V = np.linalg.eigh(Bs)
+    return np.einsum("kij,kj,klj->kil", V, np.maximum(lam, 0.0), V) / S

@@ -174,12 +174,15 @@ def hot_solver(tx: Any) -> Any:
 
 
 def hot_start(rec: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The nominal solution with all its multipliers, scaled: ``rec`` re-solved once by the settings'
-    last stage from its own solution (a few iterations), for the bound multipliers that ``rec`` does
-    not keep; None when that re-solve does not converge."""
+    """The nominal solution with all its multipliers, scaled: ``rec``'s own where it keeps its bound
+    multipliers, else ``rec`` re-solved once by the settings' last stage from its own solution (a few
+    iterations); None when that re-solve does not converge."""
     from .solve import decision_bounds, parameter_vector
 
     case, tx, scale = rec.case, rec.transcription, rec.scale
+    if rec.bound_multipliers is not None and rec.multipliers is not None:
+        return rec.w / scale, np.asarray(rec.multipliers, dtype=float).ravel(), np.asarray(rec.bound_multipliers,
+                                                                                          dtype=float).ravel()
     eps = case.settings.smoothing[-1]
     lbw, ubw = (b / scale for b in decision_bounds(tx, case))
     lbg, ubg = tx.constraint_bounds()

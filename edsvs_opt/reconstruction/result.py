@@ -61,6 +61,7 @@ class Reconstruction:
     messages: list[str] = field(default_factory=list)
     initial_speed_mps: float = 0.0
     multipliers: np.ndarray | None = None  # IPOPT's constraint multipliers at the reported iterate
+    bound_multipliers: np.ndarray | None = None  # and its bound multipliers (of the scaled decisions)
     scale: np.ndarray | None = None  # the decision variables' scales of that solve
     params: np.ndarray | None = None  # the NLP's parameter vector of that solve (last smoothing stage)
     parameter_ranges: Any = None  # ParameterRanges with the settings' priors (parametric.py), or None

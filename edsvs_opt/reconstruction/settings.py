@@ -36,6 +36,11 @@ HESSIANS = ("exact", "gauss-newton")
 Gauss-Newton ``J^T J`` of the evidence alone (cheaper per iteration; cycles where the multipliers'
 curvature matters)."""
 
+APPROACHES = ("projected", "exact")
+"""How the last smoothing stage approaches its solution (``reconstruction.approach``): on the exact
+Hessian with each shooting interval's block projected onto the positive semidefinite cone, then on
+the exact Hessian to the tolerance; or on the exact Hessian throughout."""
+
 RATE_PRIORS = ("quadratic", "huber")
 """Shapes of the brake and throttle rate prior (``reconstruction.rate_prior``)."""
 
@@ -83,6 +88,12 @@ class ReconstructionSettings:
         warm-starts the last; at most ``max_iterations``).
     hessian : {'exact', 'gauss-newton'}
         IPOPT's Hessian of the Lagrangian (see :data:`HESSIANS`).
+    approach : {'projected', 'exact'}
+        How the last stage approaches its solution with the exact Hessian (see :data:`APPROACHES`):
+        'projected' first solves it to the warm-start tolerances on the Hessian whose interval blocks
+        are projected onto the PSD cone (IPOPT then needs no inertia correction there, and its steps
+        stay Newton-like where the exact Hessian is strongly indefinite: spins), then polishes on the
+        exact Hessian; 'exact' solves it on the exact Hessian alone. Ignored with Gauss-Newton.
     known : tuple of str
         Names held at their problem-file values although they would be unknowns by default
         (:data:`POSE_UNKNOWNS` with position evidence; see :meth:`with_pose_defaults`).
@@ -107,6 +118,7 @@ class ReconstructionSettings:
     load_iterations: int = 2
     tolerance: float = 1e-7
     hessian: str = "exact"
+    approach: str = "projected"
     known: tuple[str, ...] = ()
     priors: tuple = ()
 
@@ -141,6 +153,9 @@ class ReconstructionSettings:
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise InputError(f"reconstruction.{k} = {v!r}: expected an integer {lo}..{hi}",
                                  field=f"reconstruction.{k}")
+        if self.approach not in APPROACHES:
+            raise InputError(f"reconstruction.approach = {self.approach!r}: expected one of "
+                             f"{', '.join(repr(k) for k in APPROACHES)}", field="reconstruction.approach")
         if self.rate_prior not in RATE_PRIORS:
             raise InputError(f"reconstruction.rate_prior = {self.rate_prior!r}: expected one of "
                              f"{', '.join(repr(k) for k in RATE_PRIORS)}", field="reconstruction.rate_prior")
@@ -296,7 +311,7 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
     kw["horizon_s"] = simulation_end_time if horizon is None else horizon
     if sec.has("tolerance"):  # checked by the dataclass, shown as written
         kw["tolerance"] = sec.raw("tolerance")
-    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "rate_prior"):  # checked by the dataclass
+    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "rate_prior"):  # checked by the dataclass
         if sec.has(k):
             kw[k] = sec.raw(k)
     if sec.has("rate_scales"):

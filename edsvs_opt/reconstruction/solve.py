@@ -209,7 +209,7 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         # the converged attempt, else the one that fits best; its stages are the last of the record
         chosen = attempts[-1] if attempts[-1][0][-1]["success"] else min(attempts, key=lambda a: a[0][-1]["objective"])
         stages += [st for a in attempts if a is not chosen for st in a[0]] + chosen[0]
-        _, w, params, scale, lbw, ubw, lam_g = chosen
+        _, w, params, scale, lbw, ubw, lam_g, lam_x = chosen
         X, C, _, D = (np.asarray(ca.evalf(v)) for v in tx.split(ca.DM(w)))
         values = {d.name: float(D[k, 0]) for k, d in enumerate(tx.decisions)}
         if moved >= WINDOW_MOVES or not np.all(np.isfinite(w)) or \
@@ -221,7 +221,7 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         starts = [(states, C)]
     solve_s = time.perf_counter() - t0
     rec = _assemble(case, tx, w, params, scale, lbw / scale, ubw / scale, stages, build_s, solve_s,
-                    np.asarray(lam_g).ravel())
+                    np.asarray(lam_g).ravel(), np.asarray(lam_x).ravel())
     if rec.success and rec.covariance is not None and case.settings.priors:
         from .parametric import parameter_ranges
 
@@ -239,7 +239,7 @@ def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
 
 def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
               on_stage: Callable[[dict], None] | None, start: int, schedule: tuple[float, ...] | None = None
-              ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any]:
+              ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any, Any]:
     """The smoothing stages of ``schedule`` (default the settings') from one start (``start`` numbers it
     in the stage records).
 
@@ -256,20 +256,23 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         eps = schedule[k]
         # the stages before the last only warm-start it: they get the (lower) stage limit
         last = k == len(schedule) - 1
-        solver = tx.solver(level, None if last else min(rec.stage_max_iterations, rec.max_iterations),
-                           warm_start=not last)
+        stage_limit = min(rec.stage_max_iterations, rec.max_iterations)
         scale, params, lbw, ubw, w0 = _vectors(tx, case, eps, guess, C0)
         start_w = (w0 if w is None else w) / scale
         kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
                               "ubg": ubg}
         if lam_g is not None:
             kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
+        approach, polish = (_approach(tx, kw, level, stage_limit) if last and rec.approach == "projected"
+                            and tx.hess_projected is not None else (0, False))
+        solver = tx.solver(level, None if last else stage_limit, warm_start=not last, polish=polish)
         sol = solver(**kw)
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel() * scale
         lam_g, lam_x = sol["lam_g"], sol["lam_x"]
         g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
-        stages.append({"smoothing": eps, "status": st["return_status"], "iterations": int(st["iter_count"]),
+        stages.append({"smoothing": eps, "status": st["return_status"],
+                       "iterations": approach + int(st["iter_count"]), "approach_iterations": approach,
                        "success": bool(st["success"]), "objective": float(sol["f"]),
                        "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
         if on_stage is not None:
@@ -285,12 +288,25 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         if not finite:
             break
         k += 1
-    return stages, w, params, scale, lbw, ubw, lam_g
+    return stages, w, params, scale, lbw, ubw, lam_g, lam_x
+
+
+def _approach(tx: Transcription, kw: dict[str, Any], level: int, limit: int) -> tuple[int, bool]:
+    """The last stage's approach (``reconstruction.approach = 'projected'``): IPOPT on the projected
+    Hessian to the warm-start tolerances, from ``kw``'s start; where it converges, ``kw`` is moved to
+    its point and multipliers and the exact solve that follows is a polish. Returns its iterations and
+    whether it converged."""
+    pre = tx.solver(level, limit, warm_start=True, projected=True)
+    sol = pre(**kw)
+    ok = bool(pre.stats()["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
+    if ok:
+        kw |= {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
+    return int(pre.stats()["iter_count"]), ok
 
 
 def _assemble(case: Case, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,
               lbw: np.ndarray, ubw: np.ndarray, stages: list[dict], build_s: float, solve_s: float,
-              multipliers: np.ndarray) -> Reconstruction:
+              multipliers: np.ndarray, bound_multipliers: np.ndarray) -> Reconstruction:
     rec = case.settings
     ws = w / scale
     X, C, th, D = (np.asarray(ca.evalf(v)) for v in tx.split(ca.DM(w)))
@@ -316,10 +332,11 @@ def _assemble(case: Case, tx: Transcription, w: np.ndarray, params: np.ndarray, 
         simulation=replace(case.simulation, timestep_s=dt, output_interval_s=dt, end_time_s=rec.horizon_s))
     replay = simulate(replay_problem) if np.all(np.isfinite(w)) else None
     channels = channel_report(tx.observations, r_ev)
-    cov_info = covariance(tx, ws, params, scale, w, lbw, ubw) if ok else None
+    cov_info = covariance(tx, ws, params, scale, w, lbw, ubw, multipliers, bound_multipliers) if ok else None
     messages = [] if ok else failure_messages(case, tx, stages, gaps, channels, speed0, scale)
     return Reconstruction(case=case, transcription=tx, w=w, X=X, C=C, theta=th.ravel(), decisions=D.ravel(),
                           substates=S, gaps=gaps, stages=stages, success=ok, build_time_s=build_s,
                           solve_time_s=solve_s, channels=channels, regularization=float(np.sum(r_reg**2)),
                           replay=replay, replay_problem=replay_problem, covariance=cov_info, messages=messages,
-                          initial_speed_mps=speed0, multipliers=multipliers, scale=scale, params=params)
+                          initial_speed_mps=speed0, multipliers=multipliers, bound_multipliers=bound_multipliers,
+                          scale=scale, params=params)

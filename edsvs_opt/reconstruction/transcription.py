@@ -32,6 +32,7 @@ from ..simulate import ROLL_PITCH_LIMIT_RAD
 from .case import Case
 from .context import IX, NodeContext
 from .evidence import Observation, wrap
+from .hessian import ProjectedHessian
 from .interval import IntervalLayout, compiled_interval
 from .unknowns import INITIAL, Profile, control_map, profiles, theta_fields
 
@@ -43,6 +44,10 @@ HUBER_RATE_SHARE = 0.25
 """Where the pseudo-Huber rate prior (``rate_prior = 'huber'``) turns from quadratic to linear: at this
 share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
+POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+          "warm_start_mult_bound_push": 1e-6}
+"""IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
+the approach's point and multipliers, at a barrier below the approach's, not pushed off the bounds."""
 """IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
 scales), in a homotopy stage before the last."""
 THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
@@ -212,6 +217,7 @@ class Transcription:
         nlp = {"x": ws, "p": params, "f": f, "g": g}
         J = ca.jacobian(r, ws)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        self.hess_projected: ProjectedHessian | None = None
         if rec.hessian == "exact":
             # the objective and the small constraints by CasADi's AD, the intervals by hess_phi
             k_init = self.n_gap
@@ -237,6 +243,15 @@ class Transcription:
             BD = ca.diagcat(*[blocks[:, k * nd:(k + 1) * nd] for k in range(N)])
             D = ca.diag(scale)
             H = H_rest + ca.mtimes([D, P.T, BD, P, D])
+            # the same with the blocks given: for the projected Hessian of the last stage's approach
+            B_in = ca.MX.sym("B", nd, N * nd)
+            BD_in = ca.diagcat(*[B_in[:, k * nd:(k + 1) * nd] for k in range(N)])
+            rows, cols = P.sparsity().get_triplet()
+            self.hess_projected = ProjectedHessian(
+                ca.Function("hess_blocks", [ws, params, lam_f, lam_g], [blocks]),
+                ca.Function("hess_assemble", [ws, params, lam_f, lam_g, B_in],
+                            [ca.triu(H_rest + ca.mtimes([D, P.T, BD_in, P, D]))]),
+                np.array(cols)[np.argsort(rows)].reshape(N, nd))
         else:
             H = lam_f * ca.mtimes(J.T, J)
         hess = ca.Function("nlp_hess_l", [ws, params, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
@@ -322,14 +337,18 @@ class Transcription:
             cols += idx
         return ca.DM(ca.Sparsity.triplet(self.N * nd, self.n_w, rows, cols), 1.0)
 
-    def solver(self, print_level: int = 0, max_iterations: int | None = None, warm_start: bool = False) -> Any:
+    def solver(self, print_level: int = 0, max_iterations: int | None = None, warm_start: bool = False,
+               projected: bool = False, polish: bool = False) -> Any:
         """The IPOPT solver (built once per print level, iteration limit and kind; default the settings').
 
         ``warm_start``: for a homotopy stage that only starts the next one, converged at
         :data:`WARM_START_TOL` and :data:`WARM_START_GAP`: its solution is a
         start, and driving the barrier further down there only spends iterations (and, near a lock-up
-        boundary, can throw a nearly converged stage into restoration)."""
-        key = (print_level, max_iterations, warm_start)
+        boundary, can throw a nearly converged stage into restoration).
+        ``projected``: on :attr:`hess_projected` (the exact Hessian where there is none).
+        ``polish``: from a nearly converged point and all its multipliers (:data:`POLISH`)."""
+        projected = projected and self.hess_projected is not None
+        key = (print_level, max_iterations, warm_start, projected, polish)
         if key not in self.solvers:
             ipopt = {**self.opts["ipopt"], "print_level": print_level}
             if max_iterations is not None:
@@ -337,7 +356,10 @@ class Transcription:
             if warm_start:
                 ipopt |= {"tol": WARM_START_TOL, "compl_inf_tol": WARM_START_TOL,
                           "constr_viol_tol": WARM_START_GAP}
-            self.solvers[key] = ca.nlpsol("reconstruction", "ipopt", self.nlp, {**self.opts, "ipopt": ipopt})
+            if polish:
+                ipopt |= POLISH
+            hess = {"hess_lag": self.hess_projected} if projected else {}
+            self.solvers[key] = ca.nlpsol("reconstruction", "ipopt", self.nlp, {**self.opts, **hess, "ipopt": ipopt})
         return self.solvers[key]
 
     def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -377,7 +377,7 @@ def score(twin: TwinCase, rec: Any) -> dict[str, Any]:
     ``z`` is ``(estimate - truth) / sd`` with ``sd`` the half-width of the 95 % interval over 1.96; an
     honest interval gives z of unit standard deviation and covers the truth 95 % of the time.
     ``stages`` lists every smoothing stage solved, in order, as ``[smoothing, start, iterations,
-    converged]`` (where a slow case spent its iterations).
+    converged, objective]`` (where a slow case spent its iterations, and what it reached).
     """
     from .uncertainty import Z95
 
@@ -389,4 +389,5 @@ def score(twin: TwinCase, rec: Any) -> dict[str, Any]:
             "covered": bool(ci and ci[0] <= truth <= ci[1]), "iterations": rec.iterations,
             "solve_s": rec.solve_time_s, "build_s": rec.build_time_s, "status": rec.stages[-1]["status"],
             "replay_m": rec.replay_max_deviation_m() if rec.replay is not None else math.nan,
-            "stages": [[st["smoothing"], st["start"], st["iterations"], st["success"]] for st in rec.stages]}
+            "stages": [[st["smoothing"], st["start"], st["iterations"], st["success"], st["objective"]]
+                       for st in rec.stages]}

@@ -7,7 +7,7 @@ conditions) Jacobian ``G``. The estimate's response to the evidence noise is ``d
 ``B J_ev^T J_ev B``: the scatter of the estimate over repeated noise, the prior held as part of the
 estimator (a posterior ``B`` alone would also count the prior's own spread, and over-cover).
 Decision variables held at a bound (a wheel locked at 100 %) and active inequality constraints are
-treated as fixed. 95 % intervals are +-1.96 sigma.
+treated as fixed (:func:`held`). 95 % intervals are +-1.96 sigma.
 """
 
 from __future__ import annotations
@@ -54,23 +54,40 @@ class KKT:
         return np.asarray(self.lin.solve(self.K, ca.DM(rhs)))
 
 
-def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: ca.DM | None = None
-        ) -> KKT:
+def held(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
+    """Which of the values ``v`` are held at a bound ``lo`` or ``hi`` (infinite: none).
+
+    At an interior-point solution a bound that binds has its value a small distance ``d`` from it
+    and its multiplier ``lam`` large, ``d lam`` about the final barrier; a bound that does not bind has
+    ``lam`` small. A value is held where ``|lam| > d`` (``lam`` given: IPOPT's multipliers, of the
+    same scaling as ``v``), or where it lies on the bound to ``1e-6`` relative (a bound that binds
+    with a zero multiplier, or no multipliers)."""
+    v = np.asarray(v, dtype=float)
+    mult = np.zeros_like(v) if lam is None else np.abs(np.asarray(lam, dtype=float).ravel())
+    out = np.zeros(v.shape, dtype=bool)
+    for b in (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)):
+        fin = np.isfinite(b)
+        d = np.abs(v - np.where(fin, b, 0.0))
+        out |= fin & ((d <= 1e-6 * (1 + np.abs(np.where(fin, b, 0.0)))) | (mult > d))
+    return out
+
+
+def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: ca.DM | None = None,
+        lam_g: np.ndarray | None = None, lam_x: np.ndarray | None = None) -> KKT:
     """:class:`KKT` at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``), on ``J^T J`` or on
-    ``hessian`` when given; raises RuntimeError when the KKT matrix is singular."""
+    ``hessian`` when given; the active bounds and inequalities by :func:`held` (with IPOPT's
+    multipliers ``lam_g``, ``lam_x`` where given); raises RuntimeError when the KKT matrix is singular."""
     J, G, g = tx.f_jac(ws, params)
     J, G, g = ca.DM(J), ca.DM(G), np.asarray(g).ravel()
     n_eq = tx.n_gap + tx.n_init
 
-    def at(v: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return np.isfinite(b) & (np.abs(v - b) <= 1e-6 * (1 + np.abs(np.where(np.isfinite(b), b, 0))))
-
     # equalities, plus the inequality constraints and variable bounds that are active: held fixed
     lbg, ubg = tx.constraint_bounds()
-    rows = list(range(n_eq)) + [n_eq + i for i in np.flatnonzero(at(g[n_eq:], lbg[n_eq:]) | at(g[n_eq:], ubg[n_eq:]))]
+    lam_in = None if lam_g is None else np.asarray(lam_g, dtype=float).ravel()[n_eq:]
+    rows = list(range(n_eq)) + [n_eq + i for i in np.flatnonzero(held(g[n_eq:], lbg[n_eq:], ubg[n_eq:], lam_in))]
     G = G[rows, :]
     n_eq = len(rows)
-    active = np.flatnonzero(at(ws, lbw) | at(ws, ubw))
+    active = np.flatnonzero(held(ws, lbw, ubw, lam_x))
     if len(active):
         G = ca.vertcat(G, ca.DM.eye(len(ws))[active.tolist(), :])
         n_eq += len(active)
@@ -93,11 +110,13 @@ def initial_speed_gradient(w: np.ndarray, scale: np.ndarray) -> np.ndarray:
 
 
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
-               ubw: np.ndarray) -> CovarianceInfo | None:
-    """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``); None if
-    the KKT matrix is singular."""
+               ubw: np.ndarray, lam_g: np.ndarray | None = None, lam_x: np.ndarray | None = None
+               ) -> CovarianceInfo | None:
+    """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``; IPOPT's
+    multipliers ``lam_g``, ``lam_x`` decide which bounds bind, see :func:`held`); None if the KKT
+    matrix is singular."""
     try:
-        sys_ = kkt(tx, ws, params, lbw, ubw)
+        sys_ = kkt(tx, ws, params, lbw, ubw, lam_g=lam_g, lam_x=lam_x)
     except RuntimeError:
         return None
     J, n, n_eq = sys_.J, sys_.n, sys_.n_eq
