@@ -136,8 +136,8 @@ def test_a_warm_start_stage_stops_at_its_looser_tolerance(truth, monkeypatch):
     warm = edsvs_opt.reconstruct(pr)
     real = solve_mod.Transcription.solver
     monkeypatch.setattr(solve_mod.Transcription, "solver",
-                        lambda self, print_level=0, max_iterations=None, warm_start=False:
-                        real(self, print_level, max_iterations, False))
+                        lambda self, print_level=0, max_iterations=None, warm_start=False, **kw:
+                        real(self, print_level, max_iterations, False, **kw))
     tight = edsvs_opt.reconstruct(pr)
     assert warm.success and tight.success
     assert warm.stages[0]["iterations"] < tight.stages[0]["iterations"]
@@ -166,6 +166,7 @@ def test_failed_solve_returns_diagnostics_in_physics_words(truth):
     assert not rec.success
     text = " ".join(rec.messages)
     assert "IPOPT did not settle in 2 iterations" in text and "fits the evidence to" in text
+    assert "(after 2 on the projected Hessian)" in text  # the last stage's approach, then its exact solve
     assert "no interval" in text
     assert "cannot join" not in text  # the iteration limit, not an infeasible problem
     open_gap = float(np.max(np.abs(rec.gaps))) > 1e-4
@@ -257,9 +258,9 @@ def _last_stage_fails(monkeypatch, times: int) -> None:
 
     real, calls = solve_mod.Transcription.solver, []
 
-    def solver(self, print_level=0, max_iterations=None, warm_start=False):
-        s = real(self, print_level, max_iterations, warm_start)
-        if max_iterations is None:  # the last stage's solver
+    def solver(self, print_level=0, max_iterations=None, warm_start=False, **kw):
+        s = real(self, print_level, max_iterations, warm_start, **kw)
+        if max_iterations is None:  # the last stage's (exact) solver
             calls.append(1)
             return _Failing(s) if len(calls) <= times else s
         return s

@@ -41,19 +41,22 @@ def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray
     fits the evidence, and a shooting gap only where one is open (``gaps`` in units of the state
     scales, the first ``len(STATES)`` of ``scale``)."""
     last = stages[-1]
-    status, n, eps = last["status"], last["iterations"], last["smoothing"]
+    status, eps = last["status"], last["smoothing"]
+    pre = last.get("approach_iterations", 0)
+    n = last["iterations"] - pre  # the exact solve's, which max_iterations limits
+    after = f" (after {pre} on the projected Hessian)" if pre else ""
     r = np.concatenate([[c["rms_sigma"] ** 2 * c["n"]] for c in channels.values()] or [np.zeros(1)])
     count = sum(c["n"] for c in channels.values())
     fit = math.sqrt(float(r.sum()) / count) if count else math.nan
     where = f"the last iterate fits the evidence to {fit:.2g} sigma RMS (initial speed {speed_mps:.2f} m/s = " \
             f"{speed_mps / 0.44704:.1f} mph, no interval)"
     if status == "Maximum_Iterations_Exceeded":
-        msgs = [f"IPOPT did not settle in {n} iterations at smoothing {eps:g}; {where}"]
+        msgs = [f"IPOPT did not settle in {n} iterations{after} at smoothing {eps:g}; {where}"]
     elif status in INFEASIBLE:
-        msgs = [f"IPOPT found no motion of the model that meets the constraints ('{status}' after {n} iterations "
-                f"at smoothing {eps:g}); {where}"]
+        msgs = [f"IPOPT found no motion of the model that meets the constraints ('{status}' after {n} iterations"
+                f"{after} at smoothing {eps:g}); {where}"]
     else:
-        msgs = [f"IPOPT stopped with '{status}' after {n} iterations at smoothing {eps:g}; {where}"]
+        msgs = [f"IPOPT stopped with '{status}' after {n} iterations{after} at smoothing {eps:g}; {where}"]
     if gaps.size and np.all(np.isfinite(gaps)):
         scaled = np.abs(gaps)
         i, k = np.unravel_index(int(np.argmax(scaled)), scaled.shape)
