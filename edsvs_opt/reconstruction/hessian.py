@@ -149,7 +149,7 @@ class ProjectedHessian(ca.Callback):
     unscaled) gathered by ``P`` and scaled by ``D``. Each block is scaled, ``B = D_k B_k D_k``, symmetrised
     and replaced by ``V max(Lambda, 0) V^T`` of its eigendecomposition (acados' ``PROJECT``
     regularisation), then unscaled: the block-diagonal part is then positive semidefinite, and IPOPT
-    needs no inertia correction for it. The first-order conditions, and so the solution, are not changed.
+    needs no inertia correction for it. The first-order conditions IPOPT stops on are not changed.
 
     Parameters
     ----------
