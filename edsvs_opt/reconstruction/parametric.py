@@ -158,8 +158,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
     lam = np.asarray(rec.multipliers, dtype=float).ravel()
     # the exact Hessian of the Lagrangian: the parameters move the gaps, whose multipliers carry curvature
     H = ca.DM(tx.opts["hess_lag"](ws, params, 1.0, lam))
-    system = kkt(tx, ws, params, lbw, ubw, hessian=H + ca.triu(H, False).T, lam_g=lam,
-                 lam_x=rec.bound_multipliers)
+    system = kkt(tx, ws, params, lbw, ubw, hessian=H + ca.triu(H, False).T, lam_x=rec.bound_multipliers)
     grad = initial_speed_gradient(rec.w, scale)
 
     resolved = _resolved(problem, priors)

@@ -332,7 +332,7 @@ def _assemble(case: Case, tx: Transcription, w: np.ndarray, params: np.ndarray, 
         simulation=replace(case.simulation, timestep_s=dt, output_interval_s=dt, end_time_s=rec.horizon_s))
     replay = simulate(replay_problem) if np.all(np.isfinite(w)) else None
     channels = channel_report(tx.observations, r_ev)
-    cov_info = covariance(tx, ws, params, scale, w, lbw, ubw, multipliers, bound_multipliers) if ok else None
+    cov_info = covariance(tx, ws, params, scale, w, lbw, ubw, bound_multipliers) if ok else None
     messages = [] if ok else failure_messages(case, tx, stages, gaps, channels, speed0, scale)
     return Reconstruction(case=case, transcription=tx, w=w, X=X, C=C, theta=th.ravel(), decisions=D.ravel(),
                           substates=S, gaps=gaps, stages=stages, success=ok, build_time_s=build_s,

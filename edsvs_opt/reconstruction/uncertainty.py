@@ -73,18 +73,19 @@ def held(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: np.ndarray | None =
 
 
 def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, hessian: ca.DM | None = None,
-        lam_g: np.ndarray | None = None, lam_x: np.ndarray | None = None) -> KKT:
+        lam_x: np.ndarray | None = None) -> KKT:
     """:class:`KKT` at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``), on ``J^T J`` or on
-    ``hessian`` when given; the active bounds and inequalities by :func:`held` (with IPOPT's
-    multipliers ``lam_g``, ``lam_x`` where given); raises RuntimeError when the KKT matrix is singular."""
+    ``hessian`` when given; the active bounds by :func:`held` with IPOPT's bound multipliers ``lam_x``
+    where given, the active inequalities by their distance alone (by their multipliers, a wheel's
+    load held at 0 over consecutive sub-steps gave dependent rows and a singular matrix); raises
+    RuntimeError when the KKT matrix is singular."""
     J, G, g = tx.f_jac(ws, params)
     J, G, g = ca.DM(J), ca.DM(G), np.asarray(g).ravel()
     n_eq = tx.n_gap + tx.n_init
 
     # equalities, plus the inequality constraints and variable bounds that are active: held fixed
     lbg, ubg = tx.constraint_bounds()
-    lam_in = None if lam_g is None else np.asarray(lam_g, dtype=float).ravel()[n_eq:]
-    rows = list(range(n_eq)) + [n_eq + i for i in np.flatnonzero(held(g[n_eq:], lbg[n_eq:], ubg[n_eq:], lam_in))]
+    rows = list(range(n_eq)) + [n_eq + i for i in np.flatnonzero(held(g[n_eq:], lbg[n_eq:], ubg[n_eq:]))]
     G = G[rows, :]
     n_eq = len(rows)
     active = np.flatnonzero(held(ws, lbw, ubw, lam_x))
@@ -110,13 +111,12 @@ def initial_speed_gradient(w: np.ndarray, scale: np.ndarray) -> np.ndarray:
 
 
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
-               ubw: np.ndarray, lam_g: np.ndarray | None = None, lam_x: np.ndarray | None = None
-               ) -> CovarianceInfo | None:
+               ubw: np.ndarray, lam_x: np.ndarray | None = None) -> CovarianceInfo | None:
     """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``; IPOPT's
-    multipliers ``lam_g``, ``lam_x`` decide which bounds bind, see :func:`held`); None if the KKT
+    bound multipliers ``lam_x`` decide which bounds bind, see :func:`held`); None if the KKT
     matrix is singular."""
     try:
-        sys_ = kkt(tx, ws, params, lbw, ubw, lam_g=lam_g, lam_x=lam_x)
+        sys_ = kkt(tx, ws, params, lbw, ubw, lam_x=lam_x)
     except RuntimeError:
         return None
     J, n, n_eq = sys_.J, sys_.n, sys_.n_eq
