@@ -168,7 +168,9 @@ def _reconstruct(args: argparse.Namespace) -> int:
         if not args.quiet and st.get("start", 0) and st["smoothing"] == case.settings.smoothing[0]:
             print("  the first start did not converge: solving again from the second", flush=True)
         if not args.quiet:
-            print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations  objective {st['objective']:.6g}  "
+            pre = st.get("approach_iterations", 0)
+            print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations"
+                  f"{f' ({pre} projected)' if pre else ''}  objective {st['objective']:.6g}  "
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
 
     rec = reconstruct(case, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)

@@ -194,6 +194,7 @@ def test_cli_reconstruct_writes_its_files(tmp_path, capfd):
     assert "Traceback" not in out + err
     # quiet by default: a line per smoothing stage, no IPOPT log
     assert out.count("  smoothing ") == 2 and "largest gap" in out
+    assert out.count(" projected)") == 1  # the last stage's approach on the projected Hessian
     assert "EXIT:" not in out and "Number of Iterations" not in out
     for f in ("inputs.csv", "trajectory.csv", "summary.json", "reconstruction.png"):
         assert (out_dir / f).is_file(), f
