@@ -181,8 +181,8 @@ def hot_start(rec: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
 
     case, tx, scale = rec.case, rec.transcription, rec.scale
     if rec.bound_multipliers is not None and rec.multipliers is not None:
-        return rec.w / scale, np.asarray(rec.multipliers, dtype=float).ravel(), np.asarray(rec.bound_multipliers,
-                                                                                          dtype=float).ravel()
+        return tuple(np.asarray(v, dtype=float).ravel()  # type: ignore[return-value]
+                     for v in (rec.w / scale, rec.multipliers, rec.bound_multipliers))
     eps = case.settings.smoothing[-1]
     lbw, ubw = (b / scale for b in decision_bounds(tx, case))
     lbg, ubg = tx.constraint_bounds()

@@ -311,7 +311,8 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
     kw["horizon_s"] = simulation_end_time if horizon is None else horizon
     if sec.has("tolerance"):  # checked by the dataclass, shown as written
         kw["tolerance"] = sec.raw("tolerance")
-    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "rate_prior"):  # checked by the dataclass
+    # checked by the dataclass
+    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "rate_prior"):
         if sec.has(k):
             kw[k] = sec.raw(k)
     if sec.has("rate_scales"):

@@ -44,12 +44,12 @@ HUBER_RATE_SHARE = 0.25
 """Where the pseudo-Huber rate prior (``rate_prior = 'huber'``) turns from quadratic to linear: at this
 share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
+"""IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
+scales), in a homotopy stage before the last."""
 POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
           "warm_start_mult_bound_push": 1e-6}
 """IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
 the approach's point and multipliers, at a barrier below the approach's, not pushed off the bounds."""
-"""IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
-scales), in a homotopy stage before the last."""
 THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
@@ -240,21 +240,20 @@ class Transcription:
                                                              ca.vertcat(*mu))
             nd = NX + 2 * nc + len(self.theta)
             P = self._decision_selection(nd)
-            BD = ca.diagcat(*[blocks[:, k * nd:(k + 1) * nd] for k in range(N)])
-            D = ca.diag(scale)
-            H = H_rest + ca.mtimes([D, P.T, BD, P, D])
-            # the same with the blocks given: for the projected Hessian of the last stage's approach
+            # H_rest + D P^T diag(B_k) P D for given blocks: the exact Hessian with hess_phi's, the
+            # projected one (the last stage's approach) with theirs projected
             B_in = ca.MX.sym("B", nd, N * nd)
-            BD_in = ca.diagcat(*[B_in[:, k * nd:(k + 1) * nd] for k in range(N)])
+            BD = ca.diagcat(*[B_in[:, k * nd:(k + 1) * nd] for k in range(N)])
+            D = ca.diag(scale)
+            assemble = ca.Function("hess_assemble", [ws, params, lam_f, lam_g, B_in],
+                                   [ca.triu(H_rest + ca.mtimes([D, P.T, BD, P, D]))])
+            H_triu = assemble(ws, params, lam_f, lam_g, blocks)
             rows, cols = P.sparsity().get_triplet()
-            self.hess_projected = ProjectedHessian(
-                ca.Function("hess_blocks", [ws, params, lam_f, lam_g], [blocks]),
-                ca.Function("hess_assemble", [ws, params, lam_f, lam_g, B_in],
-                            [ca.triu(H_rest + ca.mtimes([D, P.T, BD_in, P, D]))]),
-                np.array(cols)[np.argsort(rows)].reshape(N, nd))
+            self.hess_projected = ProjectedHessian(ca.Function("hess_blocks", [ws, params, lam_f, lam_g], [blocks]),
+                                                   assemble, np.array(cols)[np.argsort(rows)].reshape(N, nd))
         else:
-            H = lam_f * ca.mtimes(J.T, J)
-        hess = ca.Function("nlp_hess_l", [ws, params, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
+            H_triu = ca.triu(lam_f * ca.mtimes(J.T, J))
+        hess = ca.Function("nlp_hess_l", [ws, params, lam_f, lam_g], [H_triu], ["x", "p", "lam_f", "lam_g"],
                            ["hess"])
         self.opts = {"hess_lag": hess, "error_on_fail": False, "print_time": False,
                      "ipopt": {"print_level": 0, "sb": "yes", "max_iter": rec.max_iterations, "tol": rec.tolerance,
