@@ -75,7 +75,8 @@ def test_the_transcription_charges_the_brake_by_the_chosen_shape_and_the_steer_q
     from edsvs_opt.reconstruction.twins import make_case
 
     case = make_case("braking_turn", 0).case
-    case = replace(case, settings=replace(case.settings, intervals=6, horizon_s=0.6, rate_prior=shape))
+    case = replace(case, settings=replace(case.settings, intervals=6, horizon_s=0.6, rate_prior=shape,
+                                          steady_start_radps2=None))
     tx = Transcription(case, compile=False)
     rng = np.random.default_rng(1)
     ws = rng.uniform(0.0, 1.0, tx.n_w)

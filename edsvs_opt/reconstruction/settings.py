@@ -47,6 +47,14 @@ RATE_PRIORS = ("quadratic", "huber")
 BRAKE_GROUPS = ("all", "axle", "wheel")
 """How brake (and throttle) unknowns are shared among wheels: one profile, one per axle, one per wheel."""
 
+STEADY_START_RADPS2 = 3.0
+"""Default sigma of the steady-start prior (``reconstruction.steady_start``), rad/s^2 (172 deg/s^2).
+With the initial yaw rate free and the sideslip held, a fit could start the vehicle in a yaw
+transient that decays within 0.2 s (0.8 rad/s on a straight approach) to follow the noise of the
+first few positions: its tire forces slow the vehicle, and the initial speed came out high with an
+interval four times as wide (``docs/reconstruction.md``, "The steady-start prior"). A real transient at t = 0 (evidence that begins in the middle
+of a manoeuvre) of up to a few rad/s^2 costs little at this sigma; ``false`` drops the prior."""
+
 INTEGERS = {"intervals": (2, 5000), "substeps": (1, 100), "max_iterations": (1, 100000),
             "stage_max_iterations": (1, 100000), "load_iterations": (1, 50)}
 """The integer settings and their ranges."""
@@ -94,6 +102,10 @@ class ReconstructionSettings:
         are projected onto the PSD cone (IPOPT then needs no inertia correction there, and its steps
         stay Newton-like where the exact Hessian is strongly indefinite: spins), then polishes on the
         exact Hessian; 'exact' solves it on the exact Hessian alone. Ignored with Gauss-Newton.
+    steady_start_radps2 : float or None
+        The steady-start prior, rad/s^2 (``reconstruction.steady_start``, ``false`` for None): where the
+        initial yaw rate is an unknown, the first control interval's mean yaw acceleration counts as
+        one observation of 0 with this sigma (:data:`STEADY_START_RADPS2`). None drops it.
     known : tuple of str
         Names held at their problem-file values although they would be unknowns by default
         (:data:`POSE_UNKNOWNS` with position evidence; see :meth:`with_pose_defaults`).
@@ -119,6 +131,7 @@ class ReconstructionSettings:
     tolerance: float = 1e-7
     hessian: str = "exact"
     approach: str = "projected"
+    steady_start_radps2: float | None = STEADY_START_RADPS2
     known: tuple[str, ...] = ()
     priors: tuple = ()
 
@@ -153,6 +166,10 @@ class ReconstructionSettings:
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise InputError(f"reconstruction.{k} = {v!r}: expected an integer {lo}..{hi}",
                                  field=f"reconstruction.{k}")
+        ss = self.steady_start_radps2
+        if ss is not None and (isinstance(ss, bool) or not finite_number(ss) or not ss > 0):
+            raise InputError(f"reconstruction.steady_start = {shown(ss)}: expected a positive yaw acceleration "
+                             f"such as '170 deg/s^2', or false", field="reconstruction.steady_start")
         if self.approach not in APPROACHES:
             raise InputError(f"reconstruction.approach = {self.approach!r}: expected one of "
                              f"{', '.join(repr(k) for k in APPROACHES)}", field="reconstruction.approach")
@@ -280,6 +297,20 @@ def _rate_scales(sec: Section, driver: DriverInputs | None) -> dict:
     return out
 
 
+def _steady_start(raw: Any, key: str) -> float | None:
+    """``reconstruction.steady_start``: ``false`` (None), a plain number (rad/s^2) or a quantity string
+    (``'170 deg/s^2'``); checked by the dataclass."""
+    if raw is False:
+        return None
+    if isinstance(raw, str):
+        try:
+            return to_si(raw, "angular_rate", key, per="s")
+        except InputError:
+            raise InputError(f"{key} = {shown(raw)}: expected a yaw acceleration such as '170 deg/s^2', or false",
+                             field=key) from None
+    return raw
+
+
 def _names(sec: Section, k: str) -> tuple[str, ...] | None:
     raw = sec.raw(k, None)
     if raw is None:
@@ -315,6 +346,8 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
     for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "rate_prior"):
         if sec.has(k):
             kw[k] = sec.raw(k)
+    if sec.has("steady_start"):
+        kw["steady_start_radps2"] = _steady_start(sec.raw("steady_start"), sec.key("steady_start"))
     if sec.has("rate_scales"):
         kw["rate_scales"] = _rate_scales(sec.sub("rate_scales"), driver)
     if sec.has("bounds"):

@@ -9,7 +9,8 @@ any data of the same layout)::
 Constraints: shooting gaps ``Phi(X_k, C_k, C_k+1) - X_k+1 = 0`` (scaled by the state scale), the
 initial-state conditions for states not named as unknowns, and path constraints: every wheel load
 >= 0 at every sub-step, and on a sloped road |roll|, |pitch| <= 15 deg. The objective is
-``0.5 * ||r||^2`` with ``r`` the evidence residuals in units of their sigma plus the input-rate prior.
+``0.5 * ||r||^2`` with ``r`` the evidence residuals in units of their sigma, the input-rate prior and
+the steady-start prior (``reconstruction.steady_start``).
 The residuals are the evidence terms' predictions (:mod:`.evidence`) on a :class:`~.context.NodeContext`
 of the node states: this module knows no kind of evidence by name.
 """
@@ -132,7 +133,7 @@ class Transcription:
         c1 = C[:, 1:] if nc else ca.MX(0, N)
         ublocks = ca.horzcat(*[ufix[:, k * M:k * M + M + 1] for k in range(N)])
         th_rep = ca.repmat(th, 1, N) if self.theta else ca.MX(0, N)
-        x_end, X_sub, Z_sub = self.phi.map(N)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h)
+        x_end, X_sub, Z_sub = self.phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h)
         sx = ca.reshape(scale[:self.n_x], NX, N + 1)
         gaps = (x_end - X[:, 1:]) / sx[:, 1:]
         S = ca.horzcat(X_sub, X[:, N])  # states on the sub-step grid, NX x (N M + 1)
@@ -163,6 +164,10 @@ class Transcription:
         for j, prof in enumerate(self.profiles):
             huber = rec.rate_prior == "huber" and prof.name != "steer"
             reg.append(rate_prior_rows(C[j, 1:] - C[j, :-1], h, prof.rate_scale, huber).T)
+        if rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns:
+            # steady start: the first interval's mean yaw acceleration, one observation of 0
+            ir = IX["r_radps"]
+            reg.append((X[ir, 1] - X[ir, 0]) / (h * rec.steady_start_radps2))
         r_reg = ca.vertcat(*reg) if reg else ca.MX(0, 1)
         r_ev_z = ca.vertcat(*res)  # of the mark flags' symbols zf (where marks read flags)
         self.n_evidence = r_ev_z.numel()
