@@ -58,6 +58,20 @@ def test_the_prior_applies_only_where_the_initial_yaw_rate_is_an_unknown():
     assert len(prior_rows(held, ws)) == len(prior_rows(free, ws)) - 1
 
 
+def test_the_prior_applies_only_with_a_track():
+    from edsvs_opt.reconstruction.evidence import Evidence, RestPosition
+
+    tracked, _ = small_transcription()
+    assert tracked.case.evidence.has_timed_positions
+    rest = Evidence((RestPosition(30.0, 1.0, None, 0.1, 0.05),))  # a position, but no track
+    case = replace(tracked.case, evidence=rest)
+    assert not rest.has_timed_positions and "initial_yaw_rate" in case.settings.unknowns
+    on = Transcription(case, compile=False)
+    off = Transcription(replace(case, settings=replace(case.settings, steady_start_radps2=None)), compile=False)
+    ws = np.random.default_rng(5).uniform(0.0, 1.0, on.n_w)
+    assert len(prior_rows(on, ws)) == len(prior_rows(off, ws)) == len(prior_rows(tracked, ws)) - 1
+
+
 def test_a_problem_file_sets_the_prior_in_its_units(tmp_path):
     assert load(tmp_path, changed("reconstruction.steady_start", "100 deg/s^2")).settings.steady_start_radps2 \
         == pytest.approx(math.radians(100.0), rel=1e-12)

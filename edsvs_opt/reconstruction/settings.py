@@ -53,7 +53,10 @@ With the initial yaw rate free and the sideslip held, a fit could start the vehi
 transient that decays within 0.2 s (0.8 rad/s on a straight approach) to follow the noise of the
 first few positions: its tire forces slow the vehicle, and the initial speed came out high with an
 interval four times as wide (``docs/reconstruction.md``, "The steady-start prior"). A real transient at t = 0 (evidence that begins in the middle
-of a manoeuvre) of up to a few rad/s^2 costs little at this sigma; ``false`` drops the prior."""
+of a manoeuvre) of up to a few rad/s^2 costs little at this sigma; ``false`` drops the prior. Scene
+evidence without a track has no first frames to follow, and a car sliding on locked wheels from
+t = 0 has a yaw acceleration that jumps with the sign of its yaw rate: the prior made a skid-mark
+twin take 1,053 iterations instead of 76, so it applies only with a track."""
 
 INTEGERS = {"intervals": (2, 5000), "substeps": (1, 100), "max_iterations": (1, 100000),
             "stage_max_iterations": (1, 100000), "load_iterations": (1, 50)}
@@ -104,8 +107,9 @@ class ReconstructionSettings:
         exact Hessian; 'exact' solves it on the exact Hessian alone. Ignored with Gauss-Newton.
     steady_start_radps2 : float or None
         The steady-start prior, rad/s^2 (``reconstruction.steady_start``, ``false`` for None): where the
-        initial yaw rate is an unknown, the first control interval's mean yaw acceleration counts as
-        one observation of 0 with this sigma (:data:`STEADY_START_RADPS2`). None drops it.
+        initial yaw rate is an unknown and the evidence holds a track, the first control interval's
+        mean yaw acceleration counts as one observation of 0 with this sigma
+        (:data:`STEADY_START_RADPS2`). None drops it.
     known : tuple of str
         Names held at their problem-file values although they would be unknowns by default
         (:data:`POSE_UNKNOWNS` with position evidence; see :meth:`with_pose_defaults`).

@@ -164,7 +164,8 @@ class Transcription:
         for j, prof in enumerate(self.profiles):
             huber = rec.rate_prior == "huber" and prof.name != "steer"
             reg.append(rate_prior_rows(C[j, 1:] - C[j, :-1], h, prof.rate_scale, huber).T)
-        if rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns:
+        if rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and \
+                pr.evidence.has_timed_positions:
             # steady start: the first interval's mean yaw acceleration, one observation of 0
             ir = IX["r_radps"]
             reg.append((X[ir, 1] - X[ir, 0]) / (h * rec.steady_start_radps2))

@@ -272,6 +272,12 @@ class Evidence:
         """Whether any term observes where the vehicle was (then its initial pose is unknown by default)."""
         return any(getattr(t, "positional", False) for t in self.terms)
 
+    @property
+    def has_timed_positions(self) -> bool:
+        """Whether any term observes where the vehicle was at known times from its start (a track): then
+        the steady-start prior applies (``reconstruction.steady_start``)."""
+        return any(getattr(t, "timed_positions", False) for t in self.terms)
+
     def layout(self) -> str:
         return "|".join(f"{t.kind}:{t.layout()}" for t in self.terms)
 

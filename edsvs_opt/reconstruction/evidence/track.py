@@ -44,6 +44,7 @@ class Track(Term):
 
     kind: ClassVar[str] = "track"
     positional: ClassVar[bool] = True
+    timed_positions: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "time_s", column_array(self.time_s, "evidence.track.time"))
