@@ -8,10 +8,12 @@ get a prior in ``[uncertainty]`` beside the problem's parameters (:mod:`.paramet
     observed speeds are divided by it.
 ``evidence.track.point_forward`` (a length, nominal 0)
     The tracked point lies this far ahead of where the track's ``point`` puts it (a bumper picked on
-    video): each observed position moves back by the offset along the vehicle's heading at that time.
-    The heading is the nominal solution's (given as ``headings``): the residuals are exact to first
-    order in the heading's change, and on the video lane change the linearised effect on the speed
-    equals re-solving with the point moved to 0.1 %. A *lateral* offset is not offered: it trades
+    video): each observed position moves back by the offset along the vehicle's heading at that time,
+    the nominal solution's (given as ``headings``), so the NLP is the same. That leaves out how the
+    lever arm turns with the heading: on the video lane change re-solves with the observations so
+    moved respond 7 % more than re-solves with the point itself moved. The linearised range
+    (:func:`~.parametric.parameter_ranges`) therefore takes its derivative on NLPs with the point
+    moved (to 1e-4 of re-solving); the Monte Carlo re-solves move the observations. A *lateral* offset is not offered: it trades
     against the heading (a point 30 cm to the side looks like the body turned by 8 deg), and
     re-solves with the point moved 2, 10 and 30 cm sideways gave slopes of -0.09, -0.14 and
     -0.37 m/s per m against -0.037 at the nominal headings, a response no fixed-heading shift follows.

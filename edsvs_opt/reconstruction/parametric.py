@@ -30,6 +30,21 @@ from ..errors import InputError
 from .evidence_priors import apply_prior, check_applies, prior_path, track_headings
 from .uncertainty import Z95, initial_speed_gradient, kkt
 
+POINT_FORWARD = "evidence.track.point_forward"
+"""The tracked point's offset along the body: its derivative is taken on NLPs whose track has the point
+moved (:func:`_point_moved`), not on observations moved along the solution's headings, which leaves
+out how the lever arm turns with the heading (on the video lane change, 7 % of the effect)."""
+
+
+def _point_moved(case: Any, forward_m: float) -> Any:
+    """``case`` with its track's point ``forward_m`` further forward (m)."""
+    from .evidence import Track
+
+    terms = tuple(replace(t, point_m=(t.point_m[0] + forward_m, t.point_m[1])) if isinstance(t, Track) else t
+                  for t in case.evidence.terms)
+    return replace(case, evidence=replace(case.evidence, terms=terms))
+
+
 RELATIVE_STEP = 1e-4
 """Central-difference step of a parameter, as a share of its value (absolute where the value is 0)."""
 
@@ -146,7 +161,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
         The measurement sd, each parameter's ``d v0 / dp`` (m/s per SI unit), its sd in SI and its share
         of the variance, and the combined interval (m/s).
     """
-    from .solve import decision_bounds, parameter_vector
+    from .solve import decision_bounds, parameter_vector, transcription
 
     _check(rec, priors)
     problem, tx = rec.case, rec.transcription
@@ -170,11 +185,17 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
         # d/dp of the Lagrangian's gradient J^T r + G^T lam (scaled w) and of the constraints
         grad_pm, g_pm = [], []
         for sgn in (1.0, -1.0):
-            moved = apply_prior(path, problem, value + sgn * h, headings) if path.evidence else \
-                replace(problem, problem=path.shift(problem.problem, sgn * h))
-            pv = parameter_vector(tx, moved, eps, scale)
-            J, G, g = tx.f_jac(ws, pv)
-            r = tx.f_res(ws, pv)[2]
+            at = tx
+            if path.path == POINT_FORWARD:  # the model's point moved: the lever arm's Jacobian moves too
+                moved = _point_moved(problem, value + sgn * h)
+                at = transcription(moved, tx.compile)
+            elif path.evidence:
+                moved = apply_prior(path, problem, value + sgn * h, headings)
+            else:
+                moved = replace(problem, problem=path.shift(problem.problem, sgn * h))
+            pv = parameter_vector(at, moved, eps, scale)
+            J, G, g = at.f_jac(ws, pv)
+            r = at.f_res(ws, pv)[2]
             grad_pm.append(np.asarray(ca.mtimes(J.T, r) + ca.mtimes(G.T, ca.DM(lam))).ravel())
             g_pm.append(np.asarray(g).ravel())
         dgrad = (grad_pm[0] - grad_pm[1]) / (2 * h)
