@@ -13,7 +13,8 @@ get a prior in ``[uncertainty]`` beside the problem's parameters (:mod:`.paramet
     lever arm turns with the heading: on the video lane change re-solves with the observations so
     moved respond 7 % more than re-solves with the point itself moved. The linearised range
     (:func:`~.parametric.parameter_ranges`) therefore takes its derivative on NLPs with the point
-    moved (to 1e-4 of re-solving); the Monte Carlo re-solves move the observations. A *lateral* offset is not offered: it trades
+    moved (:func:`point_moved`; to 1e-4 of re-solving); the Monte Carlo re-solves move the
+    observations. A *lateral* offset is not offered: it trades
     against the heading (a point 30 cm to the side looks like the body turned by 8 deg), and
     re-solves with the point moved 2, 10 and 30 cm sideways gave slopes of -0.09, -0.14 and
     -0.37 m/s per m against -0.037 at the nominal headings, a response no fixed-heading shift follows.
@@ -105,6 +106,16 @@ def apply_prior(path: ParameterPath, case: Any, value: float, headings: np.ndarr
             t = replace(t, x=_moved(t.x, -value * np.cos(headings)), y=_moved(t.y, -value * np.sin(headings)))
         terms.append(t)
     return replace(case, evidence=replace(case.evidence, terms=tuple(terms)))
+
+
+POINT_FORWARD = "evidence.track.point_forward"
+
+
+def point_moved(case: Any, forward_m: float) -> Any:
+    """``case`` with its track's point itself ``forward_m`` further forward (m): another NLP layout."""
+    terms = tuple(replace(t, point_m=(t.point_m[0] + forward_m, t.point_m[1])) if isinstance(t, Track) else t
+                  for t in case.evidence.terms)
+    return replace(case, evidence=replace(case.evidence, terms=terms))
 
 
 def _moved(ch: Channel, d: np.ndarray) -> Channel:

@@ -27,23 +27,8 @@ import numpy as np
 
 from ..distributions import Distribution, parse_distribution
 from ..errors import InputError
-from .evidence_priors import apply_prior, check_applies, prior_path, track_headings
+from .evidence_priors import POINT_FORWARD, apply_prior, check_applies, point_moved, prior_path, track_headings
 from .uncertainty import Z95, initial_speed_gradient, kkt
-
-POINT_FORWARD = "evidence.track.point_forward"
-"""The tracked point's offset along the body: its derivative is taken on NLPs whose track has the point
-moved (:func:`_point_moved`), not on observations moved along the solution's headings, which leaves
-out how the lever arm turns with the heading (on the video lane change, 7 % of the effect)."""
-
-
-def _point_moved(case: Any, forward_m: float) -> Any:
-    """``case`` with its track's point ``forward_m`` further forward (m)."""
-    from .evidence import Track
-
-    terms = tuple(replace(t, point_m=(t.point_m[0] + forward_m, t.point_m[1])) if isinstance(t, Track) else t
-                  for t in case.evidence.terms)
-    return replace(case, evidence=replace(case.evidence, terms=terms))
-
 
 RELATIVE_STEP = 1e-4
 """Central-difference step of a parameter, as a share of its value (absolute where the value is 0)."""
@@ -187,7 +172,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
         for sgn in (1.0, -1.0):
             at = tx
             if path.path == POINT_FORWARD:  # the model's point moved: the lever arm's Jacobian moves too
-                moved = _point_moved(problem, value + sgn * h)
+                moved = point_moved(problem, value + sgn * h)
                 at = transcription(moved, tx.compile)
             elif path.evidence:
                 moved = apply_prior(path, problem, value + sgn * h, headings)

@@ -52,8 +52,9 @@ STEADY_START_RADPS2 = 3.0
 With the initial yaw rate free and the sideslip held, a fit could start the vehicle in a yaw
 transient that decays within 0.2 s (0.8 rad/s on a straight approach) to follow the noise of the
 first few positions: its tire forces slow the vehicle, and the initial speed came out high with an
-interval four times as wide (``docs/reconstruction.md``, "The steady-start prior"). A real transient at t = 0 (evidence that begins in the middle
-of a manoeuvre) of up to a few rad/s^2 costs little at this sigma; ``false`` drops the prior. Scene
+interval four times as wide (``docs/reconstruction.md``, "The steady-start prior"). A real
+transient at t = 0 (evidence that begins in the middle of a manoeuvre) of up to a few rad/s^2 costs
+little at this sigma; ``false`` drops the prior. Scene
 evidence without a track has no first frames to follow, and a car sliding on locked wheels from
 t = 0 has a yaw acceleration that jumps with the sign of its yaw rate: the prior made a skid-mark
 twin take 1,053 iterations instead of 76, so it applies only with a track."""
