@@ -66,3 +66,25 @@ def test_a_scene_case_has_marks_no_track_its_own_frame_and_a_prior_pose_off_the_
 def test_unknown_family_is_refused_with_the_choices():
     with pytest.raises(InputError, match="expected one of lane_change"):
         make_case("rollover", 0)
+
+
+def test_a_survey_records_every_mark_of_a_wheel_but_the_specks_at_rest():
+    """The yaw_to_rest truth's left front wheel marks twice (a break of 0.09 s) and for a few mm at
+    rest: the survey records both marks, in order, each at least 1 m long; a wheel with one mark keeps it."""
+    from pathlib import Path
+
+    from edsvs_opt.reconstruction.twins import MARK_MIN_LENGTH_M, surveyed_marks
+
+    folder = Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
+    res = edsvs_opt.simulate(edsvs_opt.load_problem(folder / "yaw_to_rest_truth.toml"))
+
+    def length(m):
+        return float(np.sum(np.hypot(np.diff(m[:, 1]), np.diff(m[:, 2]))))
+
+    lf = surveyed_marks(res, "lf")
+    assert len(res.tire_marks["lf"]) > len(lf) == 2
+    assert lf[0][-1, 0] < lf[1][0, 0]  # in the order they were left, with a gap between
+    assert all(length(m) >= MARK_MIN_LENGTH_M for m in lf)
+    assert min(length(m) for m in res.tire_marks["lf"]) < MARK_MIN_LENGTH_M
+    assert len(surveyed_marks(res, "rr")) == 1
+    assert len(surveyed_marks(res, "lf", min_length_m=0.0)) == len(res.tire_marks["lf"])

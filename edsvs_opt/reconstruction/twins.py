@@ -166,13 +166,28 @@ def _rest(rng: np.random.Generator, res: Any, sigma: float, heading: bool, sigma
                         psi + rng.normal(0, sh) if heading else None, sigma, sh)
 
 
+MARK_MIN_LENGTH_M = 1.0
+"""The shortest mark a survey records, m (a spinning car's wheels also mark for a few mm at rest)."""
+
+
+def surveyed_marks(res: Any, wheel: str, min_length_m: float = MARK_MIN_LENGTH_M) -> list[np.ndarray]:
+    """The marks of ``wheel`` in a run ``res`` that a survey records, in the order they were left: every
+    polyline (rows ``t, x, y``) at least ``min_length_m`` long. A mark broken by a short gap is two
+    marks, each with its own ends: surveying only the longer would leave the other's ground marked
+    just past the surveyed end, against its ``ends`` evidence."""
+    def length(m: np.ndarray) -> float:
+        return float(np.sum(np.hypot(np.diff(m[:, 1]), np.diff(m[:, 2]))))
+
+    return [m for m in res.tire_marks[wheel] if length(m) >= min_length_m]
+
+
 def _marks(rng: np.random.Generator, res: Any) -> list[TireMark]:
-    """One to four wheels' skid marks (each wheel's longest), surveyed every 0.5-2 m with 2-10 cm noise."""
+    """The marks of one to four wheels (:func:`surveyed_marks`), surveyed every 0.5-2 m with 2-10 cm noise."""
     wheels = [str(w) for w in rng.choice(WHEELS, size=int(rng.integers(1, 5)), replace=False)]
     spacing, sigma = rng.uniform(0.5, 2.0), rng.uniform(0.02, 0.1)
     out = []
-    for i, w in enumerate(w for w in WHEELS if w in wheels):
-        poly = max(res.tire_marks[w], key=lambda m: float(np.sum(np.hypot(np.diff(m[:, 1]), np.diff(m[:, 2])))))
+    polys = [(w, poly) for w in WHEELS if w in wheels for poly in surveyed_marks(res, w)]
+    for i, (w, poly) in enumerate(polys):
         s_along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(poly[:, 1]), np.diff(poly[:, 2])))])
         at = np.append(np.arange(0.0, s_along[-1] - 0.25 * spacing, spacing), s_along[-1])
         x = np.interp(at, s_along, poly[:, 1]) + rng.normal(0.0, sigma, len(at))

@@ -60,6 +60,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere: import the repos
 
 import edsvs_opt  # noqa: E402
 from edsvs_opt.layout import INPUTS, WHEELS  # noqa: E402
+from edsvs_opt.reconstruction.twins import surveyed_marks  # noqa: E402
 
 MPH = 0.44704
 """m/s per mph (exact)."""
@@ -221,8 +222,8 @@ CASES = (
         name="yaw_marks",
         title="Yaw marks of a spin, no video",
         description=("The yaw_to_rest truth (Ford Escort at 50 mph, sharp steer right, rear wheels locked from "
-                     "0.5 s; it spins to rest) surveyed at the scene: the yaw marks of the left front and right rear "
-                     "wheels every 1 m (5 cm) and the rest position and heading (0.3 m, 5 deg); no video, no EDR. "
+                     "0.5 s; it spins to rest) surveyed at the scene: the yaw marks of the left front (broken: two marks) "
+                     "and right rear wheels every 1 m (5 cm) and the rest position and heading (0.3 m, 5 deg); no video, no EDR. "
                      "Unknown: initial speed, pose and yaw rate, steer; the brake is known."),
         seed=20240109,
         prior_offset_mph=-10.0,
@@ -570,16 +571,16 @@ def generate(case: Case, out_dir: Path, command: str) -> Path:
     if case.marks is not None:
         mk = case.marks
         evidence["marks"], ev_meta["marks"] = [], []
-        for i, w in enumerate(mk.wheels):
-            # columns t, x, y: the wheel's longest mark (a spin's wheels also mark briefly at rest)
-            poly = max(result.tire_marks[w], key=lambda m: float(np.sum(np.hypot(np.diff(m[:, 1]), np.diff(m[:, 2])))))
+        # every mark of each wheel a survey records (a broken mark is two; polylines of rows t, x, y)
+        surveyed = [(w, k, poly) for w in mk.wheels for k, poly in enumerate(surveyed_marks(result, w))]
+        for i, (w, k, poly) in enumerate(surveyed):
             seg = np.hypot(np.diff(poly[:, 1]), np.diff(poly[:, 2]))
             s_along = np.concatenate([[0.0], np.cumsum(seg)])
             at = np.append(np.arange(0.0, s_along[-1], mk.spacing_m), s_along[-1])
             px, py = np.interp(at, s_along, poly[:, 1]), np.interp(at, s_along, poly[:, 2])
             px = px + rng.normal(0.0, mk.sigma_m, len(at))
             py = py + rng.normal(0.0, mk.sigma_m, len(at))
-            fname = f"{case.name}_mark_{w}.csv"
+            fname = f"{case.name}_mark_{w}{f'_{k + 1}' if k else ''}.csv"
             files[fname] = csv_text(["x_m", "y_m"], [[_fmt(a, 4), _fmt(b, 4)] for a, b in zip(px, py)])
             named = mk.wheel_as[i] if mk.wheel_as else w
             evidence["marks"].append({
