@@ -316,3 +316,32 @@ def test_a_first_point_behind_the_start_costs_its_unmarked_ground_as_one_ahead_i
     before, within, _ = mark._ends(ctx)
     assert before == pytest.approx(0.0, abs=1e-9)
     assert within == pytest.approx(4.0 + 20.0 * 0.5, abs=20.0 * 2.0 / 400)
+
+
+def test_a_broken_mark_is_linked_and_its_ends_hold_at_the_truth():
+    """The yaw_marks twin surveys the left front wheel's yaw mark as two marks (a 0.09 s break). On the
+    exact truth run each mark's three ends lengths are within a survey's reach of 0, because the first
+    mark's window after its end stops where the second begins: without the link it counts the second
+    mark's ground (metres, several sigma_ends)."""
+    from dataclasses import replace
+
+    from edsvs_opt.reconstruction.context import mark_flags
+
+    case = edsvs_opt.load_case(FOLDER / "yaw_marks.toml")
+    run = edsvs_opt.simulate(edsvs_opt.load_problem(FOLDER / "yaw_to_rest_truth.toml"))
+    T = case.settings.horizon_s
+    nodes = np.linspace(0.0, T, case.settings.intervals + 1)
+    ctx = RunContext.of_run(run, {}, T)
+    marks = [t for t in case.evidence.resolved(case.vehicle, ctx, nodes).terms if isinstance(t, TireMark)]
+    first, second, rr = marks
+    assert (first.chosen_wheel, second.chosen_wheel, rr.chosen_wheel) == ("lf", "lf", "rr")
+    assert first.before_mark == "mark_2_t0" and second.after_mark == f"mark_1_t{first.n - 1}"
+    assert first.after_mark is None and second.before_mark is None and rr.after_mark is rr.before_mark is None
+    starts = {}
+    for m in marks:
+        starts |= m.starts(ctx)
+    truth = RunContext(run.time_s, {f: run.state(f) for f in ctx.states}, starts, T, flags=mark_flags(run))
+    for m in marks:
+        np.testing.assert_allclose(m._ends(truth), 0.0, atol=0.3, err_msg=m.label)
+    unlinked = replace(first, before_mark=None)._ends(truth)
+    assert unlinked[2] > 6 * first.sigma_ends_m  # the second mark's ground after the first's end

@@ -99,6 +99,11 @@ class TireMark(Term):
     windows : tuple of (int, int) or None
         Per survey point, the shooting nodes its path time may lie between (:data:`WINDOW_S` either side
         of the guessed time); set by :meth:`resolved`.
+    after_mark, before_mark : str or None
+        The path-time decisions of the last survey point of the mark the same wheel left just before
+        this one and of the first point of the one it left just after (a broken mark), set by
+        :meth:`resolved_together`: the ends' windows stop there, so the gap between two marks counts
+        as unmarked and neither mark's end counts the other mark's ground.
     """
 
     x_m: np.ndarray
@@ -113,6 +118,8 @@ class TireMark(Term):
     interval_s: float = 0.0  # the shooting interval the windows count in, s
     ends: bool = True
     sigma_ends_m: float = 0.5
+    after_mark: str | None = None
+    before_mark: str | None = None
 
     kind: ClassVar[str] = "marks"
     positional: ClassVar[bool] = True
@@ -169,7 +176,8 @@ class TireMark(Term):
                 c = sum(fit[m.label, w][0] for m, w in zip(marks, choice))
                 if c < cost:
                     best, cost = list(choice), c
-        return [m.resolved(vehicle, guess, nodes, w) for m, w in zip(marks, best)]
+        out = [m.resolved(vehicle, guess, nodes, w) for m, w in zip(marks, best)]
+        return _linked(out, [fit[m.label, w][1] for m, w in zip(marks, best)])
 
     def resolved(self, vehicle: Any, guess: Any, nodes: np.ndarray, wheel: str | None = None) -> "TireMark":
         """This mark with its wheel chosen (``wheel`` where given, else the stated one, else among the
@@ -258,13 +266,18 @@ class TireMark(Term):
         # a first point behind the motion's start: the ground from it to the start, its flag the start's
         # (as the pose continues the first interval), marked ground against the survey's start, the rest
         # unmarked within the mark; so each length is smooth where the path time crosses 0
-        first = ctx.mark_length(w, off, t0 - W, t0, (a0 - W, b0))
+        lo, hi = t0 - W, t1 + W  # as far as the wheel's mark before and after this one, if any
+        if self.after_mark is not None:
+            lo = ctx.m.fmax(lo, ctx.decision(self.after_mark))
+        if self.before_mark is not None:
+            hi = ctx.m.fmin(hi, ctx.decision(self.before_mark))
+        first = ctx.mark_length(w, off, lo, t0, (a0 - W, b0))
         within = ctx.mark_length(w, off, t0, t1, (a0, b1), marked=False)
         if a0 <= 0.0:  # the first path time may lie before the start (its window begins there)
             u, v, r = (ctx.value(q, np.zeros(1))[0] for q in ("u_mps", "v_mps", "r_radps"))
             before, f0 = ctx.m.fmax(-t0, 0.0) * point_speed(ctx.m, u, v, r, off), ctx.start_flag(w)
             first, within = first - f0 * before, within + (1 - f0) * before
-        return ctx.m.vertcat(first, within, ctx.mark_length(w, off, t1, t1 + W, (a1, b1 + W)))
+        return ctx.m.vertcat(first, within, ctx.mark_length(w, off, t1, hi, (a1, b1 + W)))
 
     def decisions(self, settings: Any) -> list[Decision]:
         T = settings.horizon_s
@@ -352,7 +365,8 @@ class TireMark(Term):
         return out
 
     def layout(self) -> str:
-        return f"{self.label},{self.n},{self.chosen_wheel},{self.mark_kind},{self.windows},{self.ends}"
+        return (f"{self.label},{self.n},{self.chosen_wheel},{self.mark_kind},{self.windows},{self.ends},"
+                f"{self.after_mark},{self.before_mark}")
 
     def draw(self, ax: Any, scene: Any) -> list:
         f = scene.length[1]
@@ -369,6 +383,18 @@ class TireMark(Term):
             return ax.plot(np.linspace(t0, t1, self.n), d, color=color, lw=0.7, marker="+", ms=4,
                            label=f"mark {self.label} (RMS {scene.rms(d):.1f} {unit})")
         return []
+
+
+def _linked(marks: list[TireMark], first_times: list[float]) -> list[TireMark]:
+    """``marks`` with each linked to the marks its wheel left just before and after it (in the order of
+    their guessed first path times ``first_times``): :attr:`TireMark.after_mark`, :attr:`~TireMark.before_mark`."""
+    out = [replace(m, after_mark=None, before_mark=None) for m in marks]  # a new choice of wheels: new links
+    for w in {m.chosen_wheel for m in marks}:
+        on = sorted((i for i, m in enumerate(marks) if m.chosen_wheel == w), key=lambda i: first_times[i])
+        for a, b in zip(on, on[1:]):
+            out[a] = replace(out[a], before_mark=marks[b]._times()[0])
+            out[b] = replace(out[b], after_mark=marks[a]._times()[-1])
+    return out
 
 
 def parse(sec: Section, base_dir: Path, settings: Any = None) -> TireMark:
