@@ -169,8 +169,9 @@ def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
 def test_yaw_marks_without_a_track_start_the_solve_in_the_spin():
     """The yaw_marks twin (a spin surveyed as two yaw marks and the rest, no video): the guess from the
     problem's own tables slides straight; the scene hypotheses (a steer step at four speeds, each run
-    laid over the marks and rest) find the spin: the first start turns through the truth's 194 deg to
-    within 15 deg, at the truth's speed to 5 %."""
+    laid over the marks and rest, the best of each steer onset refined) find the spin: the first start
+    turns through the truth's 194 deg to within 15 deg, at the truth's speed to 1 % (the best three of
+    the grid, all steering late, refined to 3 % fast)."""
     import json
     from pathlib import Path
 
@@ -187,4 +188,4 @@ def test_yaw_marks_without_a_track_start_the_solve_in_the_spin():
     assert len(starts) == 2 and first is not g
     assert abs(math.degrees(first["psi_rad"][-1] - g["psi_rad"][-1])) > 90  # the guess did not spin
     assert abs(math.degrees(first["psi_rad"][-1]) - truth["truth_simulation"]["final_state"]["heading_deg"]) < 15
-    assert first["u_mps"][0] == pytest.approx(truth["initial_speed"]["mps"], rel=0.05)
+    assert first["u_mps"][0] == pytest.approx(truth["initial_speed"]["mps"], rel=0.01)

@@ -434,7 +434,8 @@ def _aligned(case: Case, res: Any, init: Any) -> Any:
 
 
 HYPOTHESIS_REFINED = 3
-"""The best few grid hypotheses refined by :func:`_refine` before the best of all is chosen."""
+"""With a track, the best few grid hypotheses refined by :func:`_refine` before the best of all is
+chosen; without one, the best of each steer onset."""
 REFINE_STEPS = (math.radians(1.5), 0.08, 0.08, 1.0, math.radians(3.0))
 """First steps of the refinement: steer step (rad), steer onset (s), each locked axle's lag (s), initial
 speed (m/s), initial heading (rad); halved when no step helps, down to an eighth."""
@@ -624,7 +625,11 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     model is run from the track's initial state with a steer step (size and onset
     from :data:`HYPOTHESIS_STEER_DEG`, :data:`HYPOTHESIS_ONSETS_S`) and each axle's brake off or locked
     soon after; the best few (:data:`HYPOTHESIS_REFINED`) are refined by a compass search over the
-    step, the onsets and the initial speed and heading (:func:`_refine`). The hypothesis whose motion
+    step, the onsets and the initial speed and heading (:func:`_refine`). Without a track (yaw marks
+    at a scene) nothing times the motion, so a steer's onset trades with the start's place along the
+    path and each onset is an explanation of its own: the best of each is refined (on the yaw_marks
+    twin the best three of the grid all steered late, and the solve from them reached a worse local
+    solution than the one an early steer leads to). The hypothesis whose motion
     best fits the evidence (:func:`evidence_misfit`) is the first start when it fits clearly better
     (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs and fits at all
     (:data:`HYPOTHESIS_RMS_SIGMA`), the track's guess the second; when it fits better but not clearly,
@@ -675,8 +680,11 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
             for ts in HYPOTHESIS_ONSETS_S for lag in ((0.1, 0.3) if brakes else (0.1,)) for lv in levels
             for dv in speeds]
     scored = sorted(((score(h), i, h) for i, (h, _) in enumerate(grid)), key=lambda t: (t[0], t[1]))
-    finalists = [(h, m) for m, _, h in scored[:HYPOTHESIS_REFINED] if math.isfinite(m)]
-    refined = [_refine(score, h, m) for h, m in finalists]
+    finalists: dict[Any, tuple[_Hypothesis, float]] = {}  # best first
+    for rank, (m, _, h) in enumerate(scored):
+        if math.isfinite(m) and (scene or rank < HYPOTHESIS_REFINED):
+            finalists.setdefault(h.onset if scene else rank, (h, m))
+    refined = [_refine(score, h, m) for h, m in finalists.values()]
     best, best_misfit = min(refined, key=lambda t: t[1], default=(None, math.inf))
     if best is None or not best_misfit < base_misfit:
         return [(states, controls)]
