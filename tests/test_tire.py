@@ -358,3 +358,19 @@ def test_full_angle_from_the_acute_angle_is_atan2():
     for a, b in [*zip(y, x), (0.0, 0.0)]:
         acute = EXACT.quadrant_angle(abs(a), abs(b))
         assert float(EXACT.full_angle(a, b, acute)) == pytest.approx(math.atan2(a, b), rel=1e-15, abs=1e-15)
+
+
+def test_smooth_saturation_flag_turns_on_over_a_share_of_the_threshold():
+    """The smooth twin's saturation flag is 0.5 (1 + tanh((|alpha_bar| / 3 - 1) / eps)): near 0.5 at
+    |alpha_bar| = 3 and near 0.5 (1 + tanh 1) at 3 (1 + eps), a width of eps of the threshold, not eps
+    of alpha_bar (|.| the twin's x^2 / sqrt(x^2 + eps^2)); the exact flag is the step there."""
+    from edsvs_opt.ops import Smooth
+
+    eps = 0.05
+    for ab in (3.0, 3.0 * (1 + eps), 3.0 * (1 - eps), 3.0 * (1 + 10 * eps)):
+        sin_a = ab * MU_P * FZ / C
+        abs_s = ab * ab / math.sqrt(ab * ab + eps * eps)
+        want = 0.5 * (1 + math.tanh((abs_s / 3.0 - 1.0) / eps))
+        _, flag = fiala_lateral(Smooth(eps), BASE, FZ, sin_a)
+        assert float(flag) == pytest.approx(want, abs=1e-9), ab
+        assert float(fiala_lateral(EXACT, BASE, FZ, sin_a)[1]) == (1.0 if ab >= 3.0 else 0.0)
