@@ -345,3 +345,27 @@ def test_a_broken_mark_is_linked_and_its_ends_hold_at_the_truth():
         np.testing.assert_allclose(m._ends(truth), 0.0, atol=0.3, err_msg=m.label)
     unlinked = replace(first, before_mark=None)._ends(truth)
     assert unlinked[2] > 6 * first.sigma_ends_m  # the second mark's ground after the first's end
+
+
+def test_yaw_mark_twin_reconstructed_from_marks_and_rest_covers_the_truth():
+    """No video, no EDR: a spin surveyed as three yaw marks (the left front's broken in two) and the
+    rest pose. The truth's initial speed and the truth's speed where each mark begins lie in their
+    95 % intervals; the exact replay stays on the survey, and each mark's ends are where the survey's
+    are (within sigma_ends)."""
+    truth = json.loads((FOLDER / "yaw_marks_truth.json").read_text())
+    rec = edsvs_opt.reconstruct(edsvs_opt.load_case(FOLDER / "yaw_marks.toml"))
+    assert rec.success, rec.messages
+    lo, hi = rec.initial_speed_ci95_mps
+    v = truth["initial_speed"]["mps"]
+    assert lo <= v <= hi, (lo, v, hi)
+    assert hi - lo < 0.05 * v
+    assert rec.replay_max_deviation_m() < 0.5
+    run = edsvs_opt.simulate(edsvs_opt.load_problem(FOLDER / truth["truth_problem"]))
+    marks = rec.summary()["marks"]
+    assert [marks[f"mark_{i + 1}"]["wheel"] for i in range(3)] == ["lf", "lf", "rr"]
+    for i, surveyed in enumerate(truth["evidence"]["marks"]):
+        m = marks[f"mark_{i + 1}"]
+        at = float(np.interp(surveyed["from_s"], run.time_s, run.output("speed_mps")))
+        a, b = m["speed_at_start_ci95_mps"]
+        assert a <= at <= b, (i, a, at, b)
+        assert max(abs(m["marked_before_start_m"]), m["unmarked_within_m"], m["marked_after_end_m"]) < 0.5
