@@ -94,10 +94,8 @@ def fiala_lateral(ops: Exact, tp: TireParams, fz: Any, sin_a: Any) -> tuple[Any,
     saturated = -mu_fz * tp.n_tires * ops.sign(ab)
     margin = abs_ab - SATURATION_ALPHA_BAR
     # |alpha_bar| >= 3 saturates; the cubic meets the saturated value there with zero slope. The flag
-    # reads the margin as a share of the threshold (as the lock test reads forces on the load's
-    # scale): the smooth twin's flag then turns on over eps * 3 of alpha_bar, about 0.5 deg of slip at
-    # eps = 0.05, where a width of eps in alpha_bar (0.17 deg) had held a yaw-mark fit at its first
-    # stage's iteration limit.
+    # reads the margin as a share of the threshold, as the lock test reads forces on the load's scale:
+    # the smooth twin's flag turns on over eps * 3 of alpha_bar (about 0.5 deg of slip at eps = 0.05).
     return ops.select(margin, saturated, cubic), ops.indicator(margin / SATURATION_ALPHA_BAR)
 
 

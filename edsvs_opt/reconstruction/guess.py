@@ -627,9 +627,7 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
     soon after; the best few (:data:`HYPOTHESIS_REFINED`) are refined by a compass search over the
     step, the onsets and the initial speed and heading (:func:`_refine`). Without a track (yaw marks
     at a scene) nothing times the motion, so a steer's onset trades with the start's place along the
-    path and each onset is an explanation of its own: the best of each is refined (on the yaw_marks
-    twin the best three of the grid all steered late, and the solve from them reached a worse local
-    solution than the one an early steer leads to). The hypothesis whose motion
+    path and each onset is an explanation of its own: the best of each is refined. The hypothesis whose motion
     best fits the evidence (:func:`evidence_misfit`) is the first start when it fits clearly better
     (:data:`HYPOTHESIS_MARGIN`) than the track guess's own inputs and fits at all
     (:data:`HYPOTHESIS_RMS_SIGMA`), the track's guess the second; when it fits better but not clearly,
