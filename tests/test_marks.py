@@ -129,16 +129,24 @@ def test_marks_make_the_pose_unknown_by_default():
     assert set(settings.with_pose_defaults(ev).unknowns) >= {"initial_x", "initial_y", "initial_heading"}
 
 
-def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
-    """No video, no EDR: two surveyed skid marks (one of unknown wheel) and the rest pose. The truth's
-    initial speed lies in the 95 % interval; the unknown mark is given to the right rear wheel."""
-    truth = json.loads((FOLDER / "skid_to_rest_truth.json").read_text())
-    rec = edsvs_opt.reconstruct(edsvs_opt.load_case(FOLDER / "skid_to_rest.toml"))
+def _twin_reconstructed(name):
+    """The twin ``name`` of problems/reconstruction reconstructed, and its truth file: converged, the
+    truth's initial speed inside the 95 % interval, which marks and rest pin (not a vacuous one)."""
+    truth = json.loads((FOLDER / f"{name}_truth.json").read_text())
+    rec = edsvs_opt.reconstruct(edsvs_opt.load_case(FOLDER / f"{name}.toml"))
     assert rec.success, rec.messages
     lo, hi = rec.initial_speed_ci95_mps
     v = truth["initial_speed"]["mps"]
     assert lo <= v <= hi, (lo, v, hi)
-    assert hi - lo < 0.05 * v  # marks and rest pin the speed: not a vacuous interval
+    assert hi - lo < 0.05 * v
+    return truth, rec
+
+
+def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
+    """No video, no EDR: two surveyed skid marks (one of unknown wheel) and the rest pose. The truth's
+    initial speed lies in the 95 % interval; the unknown mark is given to the right rear wheel."""
+    truth, rec = _twin_reconstructed("skid_to_rest")
+    v, (lo, hi) = truth["initial_speed"]["mps"], rec.initial_speed_ci95_mps
     marks = {t.label: t.chosen_wheel for t in rec.case.evidence.terms if isinstance(t, TireMark)}
     assert marks == {"mark_1": "lf", "mark_2": "rr"}
     assert rec.summary()["marks"]["mark_2"]["wheel"] == "rr"
@@ -352,13 +360,7 @@ def test_yaw_mark_twin_reconstructed_from_marks_and_rest_covers_the_truth():
     rest pose. The truth's initial speed and the truth's speed where each mark begins lie in their
     95 % intervals; the exact replay stays on the survey, and each mark's ends are where the survey's
     are (within sigma_ends)."""
-    truth = json.loads((FOLDER / "yaw_marks_truth.json").read_text())
-    rec = edsvs_opt.reconstruct(edsvs_opt.load_case(FOLDER / "yaw_marks.toml"))
-    assert rec.success, rec.messages
-    lo, hi = rec.initial_speed_ci95_mps
-    v = truth["initial_speed"]["mps"]
-    assert lo <= v <= hi, (lo, v, hi)
-    assert hi - lo < 0.05 * v
+    truth, rec = _twin_reconstructed("yaw_marks")
     assert rec.replay_max_deviation_m() < 0.5
     run = edsvs_opt.simulate(edsvs_opt.load_problem(FOLDER / truth["truth_problem"]))
     marks = rec.summary()["marks"]
