@@ -31,6 +31,21 @@ The families (:data:`FAMILIES`):
     time it), straight to rest; the skid marks of one to four wheels (the wheel named, named by axle
     or not recorded), the rest position with or without its heading. The scene has its own frame: the
     truth starts anywhere, and the prior pose is a user's reading of it (2 m, 10 deg off).
+``yaw_marks``
+    The ``spin_to_rest`` manoeuvre found at a scene, no video: the yaw marks of every wheel that marks
+    (named, or named by axle), surveyed every 0.5-2 m with 2-10 cm noise, and the rest position with
+    or without its heading; the brake known (its table times the clock), the steer unknown; in a
+    scene's own frame as ``skid_marks``.
+``impact_edr``
+    Braking (lock-up 20 to 100 %, antilock on or off), straight or in a gentle curve, into an impact
+    that ends the horizon (at 2.5 to 5 s); the recorder's pre-crash speeds at 1 or 2 Hz (whole km/h)
+    and brake switch, its time zero the impact, and the point of impact of the front-bumper centre
+    and the heading there (0.3 m, 5 deg); in a scene's own frame.
+``edr_record``
+    The ``braking_turn`` manoeuvre seen by its recorder alone: speed (whole km/h), yaw rate (0.5
+    deg/s), longitudinal and lateral acceleration (0.03 g), steering-wheel angle (2 deg) and the brake
+    switch at 2, 5 or 10 Hz, time zero the horizon's end; no position evidence, so the pose is not an
+    unknown.
 """
 
 from __future__ import annotations
@@ -50,7 +65,7 @@ from ..simulate import simulate
 from ..surface import G_MPS2, Surface
 from ..vehicle import Vehicle
 from .case import Case
-from .evidence import Channel, EdrRecord, Evidence, RestPosition, TireMark, Track
+from .evidence import Channel, EdrRecord, Evidence, Impact, RestPosition, TireMark, Track
 from .settings import ReconstructionSettings
 
 MPH = 0.44704
@@ -158,6 +173,36 @@ def _edr(rng: np.random.Generator, res: Any, horizon: float, rate_hz: float, noi
     return EdrRecord(t, Channel(reading * KMH, sigma, "evidence.edr.speed"))
 
 
+def _record(rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float, rate_hz: float, full: bool
+            ) -> EdrRecord:
+    """The recorder's pre-crash record, time zero at ``horizon``: speed (1 km/h noise, whole km/h) and the
+    brake switch; with ``full`` also yaw rate, accelerations and steering-wheel angle."""
+    t = np.maximum(horizon - np.arange(0.0, horizon + 1e-9, 1.0 / rate_hz)[::-1], 0.0)
+    speed = np.round(np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH + rng.normal(0.0, 1.0, len(t)))
+    kw: dict[str, Any] = {"speed": Channel(speed * KMH, KMH, "evidence.edr.speed", resolution=KMH),
+                          "service_brake": (np.interp(t, res.time_s, res.input("brake_lf")) > 0).astype(float)}
+    if full:
+        kw |= {"yaw_rate": Channel(_sample(res, t, "r_radps") + rng.normal(0.0, math.radians(0.5), len(t)),
+                                   math.radians(0.5), "evidence.edr.yaw_rate"),
+               "accel_long": Channel(np.interp(t, res.time_s, res.output("ax_mps2"))
+                                     + rng.normal(0.0, 0.03 * G_MPS2, len(t)), 0.03 * G_MPS2, "evidence.edr.accel_long"),
+               "accel_lat": Channel(np.interp(t, res.time_s, res.output("ay_mps2"))
+                                    + rng.normal(0.0, 0.03 * G_MPS2, len(t)), 0.03 * G_MPS2, "evidence.edr.accel_lat"),
+               "steering_wheel": Channel(np.interp(t, res.time_s, res.input("steer_rad")) * veh.steer_ratio
+                                         + rng.normal(0.0, math.radians(2.0), len(t)), math.radians(2.0),
+                                         "evidence.edr.steering_wheel")}
+    return EdrRecord(t - horizon, time_offset_s=horizon, offset_bounds_s=(horizon - 1.0, horizon + 1.0), **kw)
+
+
+def _impact(rng: np.random.Generator, res: Any, veh: Vehicle, t: float) -> Impact:
+    """The front-bumper centre where it was at ``t`` (0.3 m) and the heading (5 deg), at the EDR's zero."""
+    px = veh.cg_to_front_axle_m + veh.front_overhang_m
+    x, y, psi = (float(_sample(res, np.array([t]), f)[0]) for f in ("x_m", "y_m", "psi_rad"))
+    sh = math.radians(5.0)
+    return Impact(x + px * math.cos(psi) + rng.normal(0.0, 0.3), y + px * math.sin(psi) + rng.normal(0.0, 0.3),
+                  (px, 0.0), psi + rng.normal(0.0, sh), 0.3, sh, time="edr", edr_offset_s=t)
+
+
 def _rest(rng: np.random.Generator, res: Any, sigma: float, heading: bool, sigma_heading_deg: float = 3.0
           ) -> RestPosition:
     x, y, psi = (float(res.state(f)[-1]) for f in ("x_m", "y_m", "psi_rad"))
@@ -181,10 +226,13 @@ def surveyed_marks(res: Any, wheel: str, min_length_m: float = MARK_MIN_LENGTH_M
     return [m for m in res.tire_marks[wheel] if length(m) >= min_length_m]
 
 
-def _marks(rng: np.random.Generator, res: Any) -> list[TireMark]:
-    """The marks of one to four wheels (:func:`surveyed_marks`), surveyed every 0.5-2 m with 2-10 cm noise."""
-    wheels = [str(w) for w in rng.choice(WHEELS, size=int(rng.integers(1, 5)), replace=False)]
-    spacing, sigma = rng.uniform(0.5, 2.0), rng.uniform(0.02, 0.1)
+def _marks(rng: np.random.Generator, res: Any, kind: str = "skid") -> list[TireMark]:
+    """The marks (:func:`surveyed_marks`) of one to four wheels, surveyed every 0.5-2 m with 2-10 cm
+    noise, each named by its wheel, by axle or not at all; yaw marks: every wheel's, every 1-2 m, named
+    by wheel or by axle (a spin's marks cross, and an unnamed one is not told apart)."""
+    n = 4 if kind == "yaw" else int(rng.integers(1, 5))
+    wheels = [str(w) for w in rng.choice(WHEELS, size=n, replace=False)]
+    spacing, sigma = rng.uniform(1.0 if kind == "yaw" else 0.5, 2.0), rng.uniform(0.02, 0.1)
     out = []
     polys = [(w, poly) for w in WHEELS if w in wheels for poly in surveyed_marks(res, w)]
     for i, (w, poly) in enumerate(polys):
@@ -192,8 +240,9 @@ def _marks(rng: np.random.Generator, res: Any) -> list[TireMark]:
         at = np.append(np.arange(0.0, s_along[-1] - 0.25 * spacing, spacing), s_along[-1])
         x = np.interp(at, s_along, poly[:, 1]) + rng.normal(0.0, sigma, len(at))
         y = np.interp(at, s_along, poly[:, 2]) + rng.normal(0.0, sigma, len(at))
-        named = str(rng.choice([w, "unknown", "any front" if w in ("lf", "rf") else "any rear"]))
-        out.append(TireMark(x, y, sigma, named, "skid", f"mark{i + 1}"))
+        axle = "any front" if w in ("lf", "rf") else "any rear"
+        named = str(rng.choice([w, w, axle] if kind == "yaw" else [w, "unknown", axle]))
+        out.append(TireMark(x, y, sigma, named, kind, f"mark{i + 1}"))
     return out
 
 
@@ -234,6 +283,9 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
                ) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
     """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description."""
     sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
+    if family in SAME_MANOEUVRE:
+        driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed)
+        return driver, horizon, veh, () if family == "yaw_marks" else extra, words
 
     def stop_time(driver: DriverInputs, vehicle: Vehicle) -> float | None:
         res = simulate(Problem("stop", vehicle, Surface(), InitialState(speed_mps=speed), driver, sim))
@@ -278,6 +330,25 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
         horizon = _horizon((stop if stop is not None else 8.0) + 0.05)
         return driver, horizon, veh, ("brake",), (f"steer step {math.degrees(amp):+.1f} deg at {ts:.2f} s, "
                                                   f"{'rear' if rear_only else 'all'} wheels locked from {t0:.2f} s")
+    if family == "impact_edr":
+        b = rng.uniform(0.2, 1.0)
+        antilock = rng.random() < 0.5
+        if antilock:
+            veh = veh.with_overrides(tires=type(veh.tires)(**{w: replace(veh.tires[w], antilock=1.0) for w in WHEELS}))
+        curve = rng.random() < 0.5
+        amp = rng.choice([-1.0, 1.0]) * _steer_for(veh, speed, rng.uniform(0.05, 0.2) * G_MPS2) if curve else 0.0
+        t0, width = rng.uniform(0.5, 2.0), rng.uniform(0.15, 0.3)
+        t = np.arange(0.0, 0.6 + TABLE_STEP_S, TABLE_STEP_S)
+        steer = _table(t, lambda t: amp * _ramp(t, 0.1, 0.5)) if curve else Table.constant()
+        driver = _driver(steer, _brake_tables({w: b for w in WHEELS}, t0, width))
+        stop = stop_time(driver, veh)
+        t_imp = rng.uniform(2.5, 5.0)
+        if stop is not None:  # the car still moving at the impact
+            t_imp = max(min(t_imp, stop - 0.5), t0 + width + 0.2)
+        horizon = _horizon(t_imp)
+        return driver, horizon, veh, ("brake",), (
+            f"braking to {100 * b:.0f} % lock-up from {t0:.2f} s, antilock {'on' if antilock else 'off'}"
+            f"{f', in a curve ({math.degrees(amp):+.2f} deg)' if curve else ', straight'}, impact at {horizon:.2f} s")
     if family == "skid_marks":
         if rng.random() < 0.5:
             t0, width = rng.uniform(0.5, 1.5), rng.uniform(0.05, 0.2)
@@ -304,7 +375,7 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
 
 def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float,
               extra: tuple[str, ...]) -> Evidence:
-    track = edr = rest = None
+    track = edr = rest = impact = None
     marks: list[TireMark] = []
     if family == "lane_change":
         track = _track(rng, res, veh, horizon, float(rng.choice([5.0, 10.0, 15.0, 30.0])), rng.uniform(0.03, 0.2),
@@ -326,11 +397,19 @@ def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, hor
         rest = _rest(rng, res, rng.uniform(0.05, 0.3), heading=rng.random() < 0.5)
         if "brake" in extra or rng.random() < 0.5:
             edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
+    elif family == "yaw_marks":
+        marks = _marks(rng, res, "yaw")
+        rest = _rest(rng, res, rng.uniform(0.05, 0.3), heading=rng.random() < 0.5)
+    elif family == "impact_edr":
+        edr = _record(rng, res, veh, horizon, float(rng.choice([1.0, 2.0])), full=False)
+        impact = _impact(rng, res, veh, horizon)
+    elif family == "edr_record":
+        edr = _record(rng, res, veh, horizon, float(rng.choice([2.0, 5.0, 10.0])), full=True)
     else:
         track = _track(rng, res, veh, horizon, float(rng.choice([10.0, 15.0, 30.0])), rng.uniform(0.03, 0.15), "cg")
         if rng.random() < 0.5:
             edr = _edr(rng, res, horizon, float(rng.choice([1.0, 2.0])))
-    return Evidence(tuple(t for t in (track, edr, rest) if t is not None) + tuple(marks))
+    return Evidence(tuple(t for t in (track, edr, rest, impact) if t is not None) + tuple(marks))
 
 
 def make_case(family: str, seed: int) -> TwinCase:
@@ -357,7 +436,8 @@ def make_case(family: str, seed: int) -> TwinCase:
     else:
         raise RuntimeError(f"twin {family} {seed}: no draw of 50 stayed on its wheels")
     evidence = _evidence(family, rng, res, veh, horizon, extra)
-    unknowns = POSE_UNKNOWNS + (() if family in STEER_KNOWN else ("steer",)) + extra
+    unknowns = (("initial_speed",) if family in NO_POSITION else POSE_UNKNOWNS) + \
+        (() if family in STEER_KNOWN else ("steer",)) + extra
     prior = InitialState(speed_mps=max(speed + rng.uniform(-10.0, 10.0) * MPH, 5.0))
     if family in SCENE_FRAME:  # a user's reading of where the car was
         prior = InitialState(start.x_m + rng.normal(0.0, 2.0), start.y_m + rng.normal(0.0, 2.0),
@@ -370,7 +450,9 @@ def make_case(family: str, seed: int) -> TwinCase:
     case = Case(problem, evidence, settings)
     tr, edr, rest = (evidence.first(cls) for cls in (Track, EdrRecord, RestPosition))
     parts = [f"track {len(tr.time_s)} samples at {1 / np.median(np.diff(tr.time_s)):.0f} Hz, "
-             f"{100 * tr.x.sigma:.0f} cm" if tr else "", f"EDR {len(edr.time_s)} speeds" if edr else "",
+             f"{100 * tr.x.sigma:.0f} cm" if tr else "",
+             f"EDR {len(edr.time_s)} samples ({', '.join(edr.channels())}, brake switch)" if edr else "",
+             "point of impact and heading" if evidence.first(Impact) else "",
              ("rest position" + (" and heading" if rest.heading_rad is not None else "")) if rest else ""]
     parts += [f"{m.label} ({m.wheel}) {m.n} points, {100 * m.sigma_m:.0f} cm" for m in evidence.terms
               if isinstance(m, TireMark)]
@@ -379,11 +461,17 @@ def make_case(family: str, seed: int) -> TwinCase:
                     f"evidence: {', '.join(p for p in parts if p)}")
 
 
-FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle", "skid_marks")
+FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle", "skid_marks", "yaw_marks",
+            "impact_edr", "edr_record")
 STEER_KNOWN = ("skid_marks",)
 """Families whose steer a reconstructionist would take as known (straight: locked wheels do not steer)."""
-SCENE_FRAME = ("skid_marks",)
+SCENE_FRAME = ("skid_marks", "yaw_marks", "impact_edr")
 """Families surveyed in a scene's own frame: the truth starts anywhere, the prior pose is read off it."""
+SAME_MANOEUVRE = {"yaw_marks": "spin_to_rest", "edr_record": "braking_turn"}
+"""Families that draw another family's manoeuvre (with evidence of their own; ``yaw_marks`` keeps the
+brake known)."""
+NO_POSITION = ("edr_record",)
+"""Families without position evidence: the initial pose and yaw rate are not unknowns."""
 
 
 def score(twin: TwinCase, rec: Any) -> dict[str, Any]:
