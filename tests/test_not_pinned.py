@@ -90,3 +90,57 @@ def test_heading_pinned_within_the_limit_says_nothing():
     sd = np.full(11, PIN_LIMITS["heading"] / Z95 * 0.99)
     assert Reconstruction._heading_not_pinned(_fake(heading_sd=sd)) == []
     assert Reconstruction._heading_not_pinned(_fake(heading_sd=None)) == []
+
+
+def _kkt(H: np.ndarray, G: np.ndarray):
+    import casadi as ca
+
+    from edsvs_opt.reconstruction.uncertainty import KKT
+
+    n, m = len(H), len(G)
+    K = ca.DM(np.block([[H, G.T], [G, np.zeros((m, m))]]))
+    return KKT(ca.DM(np.eye(n)), K, list(range(m)), np.zeros(0, int), n, m, ca.Linsol("k", "qr", K.sparsity()))
+
+
+def test_a_singular_kkt_matrix_gives_the_pinned_quantities_their_variance_and_the_free_none():
+    """The constraint w1 = w2 leaves the directions e0 and e1 + e2. With H = diag(4, 1, 0), H is
+    diag(4, 1) on them: all pinned, w0's solution 1/4. With H = diag(4, 0, 0), e1 + e2 has no
+    curvature: w0 and w1 - w2 stay pinned, w1 and w2 are not."""
+    from edsvs_opt.reconstruction.uncertainty import solve_kkt
+
+    G = np.array([[0.0, 1.0, -1.0]])
+    rhs = np.zeros((4, 4))
+    rhs[0, 0] = rhs[1, 1] = rhs[2, 2] = 1.0
+    rhs[1, 3], rhs[2, 3] = 1.0, -1.0  # w1 - w2
+    sol, free = solve_kkt(_kkt(np.diag([4.0, 1.0, 0.0]), G), rhs)
+    assert not free.any()  # regular: the factorisation itself
+    np.testing.assert_allclose(sol[0, 0], 0.25)
+    sol, free = solve_kkt(_kkt(np.diag([4.0, 0.0, 0.0]), G), rhs)
+    assert free.tolist() == [False, True, True, False]
+    np.testing.assert_allclose(sol[:3, 0], [0.25, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(sol[:3, 3], [0.0, 0.0, 0.0], atol=1e-6)  # on the constraint: no freedom
+
+
+def test_with_a_point_of_impact_and_edr_speeds_the_pose_is_free_and_the_speed_still_pinned():
+    """Twin impact_edr 1: EDR speeds, the brake switch and the point of impact with its heading pin the
+    speed, but a steady steer trades against the initial pose (three observations of the impact's
+    pose for the initial x, y, heading and the steer's level) and the initial yaw rate is damped out
+    before anything sees it: the KKT matrix is singular, the speed's interval finite and covering the
+    truth, and the sentences say what is left free."""
+    import edsvs_opt
+    from edsvs_opt.reconstruction.twins import make_case, score
+
+    twin = make_case("impact_edr", 1)
+    rec = edsvs_opt.reconstruct(twin.case)
+    row = score(twin, rec)
+    assert row["solved"] and row["covered"] and 0 < row["sd_mps"] < 0.5, row
+    est = rec.estimates()
+    assert est["initial_heading"]["ci95"] is None and est["initial_yaw_rate"]["ci95"] is None
+    words = rec.not_pinned()
+    assert "the initial heading is not pinned by the evidence: no finite 95 % interval" in words
+    assert any(w.startswith("the steer from 0.00 s") and w.endswith("no finite 95 % band") for w in words)
+    impact = rec.summary()["impact"]["impact"]
+    assert impact["speed_ci95_mps"][0] < impact["speed_mps"] < impact["speed_ci95_mps"][1]
+    assert impact["yaw_rate_ci95_radps"] is None
+    lo, hi = rec.control_band("steer")
+    assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))  # the profile's bounds

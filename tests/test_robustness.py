@@ -19,7 +19,7 @@ from edsvs_opt.reconstruction.evidence import Track
 from edsvs_opt.reconstruction.twins import FAMILIES, make_case, score
 
 CASES = [("lane_change", 2), ("straight_braking", 0), ("braking_turn", 1), ("spin_to_rest", 3), ("throttle", 2),
-         ("skid_marks", 2)]
+         ("skid_marks", 2), ("yaw_marks", 1), ("impact_edr", 8), ("edr_record", 6)]
 
 
 def test_every_family_has_a_case():

@@ -28,7 +28,7 @@ import numpy as np
 from ..distributions import Distribution, parse_distribution
 from ..errors import InputError
 from .evidence_priors import POINT_FORWARD, apply_prior, check_applies, point_moved, prior_path, track_headings
-from .uncertainty import Z95, initial_speed_gradient, kkt
+from .uncertainty import Z95, initial_speed_gradient, kkt, solve_kkt
 
 RELATIVE_STEP = 1e-4
 """Central-difference step of a parameter, as a share of its value (absolute where the value is 0)."""
@@ -187,7 +187,7 @@ def parameter_ranges(rec: Any, priors: Mapping[str, Any]) -> ParameterRanges:
         dg = (g_pm[0] - g_pm[1]) / (2 * h)
         rhs.append(np.concatenate([-dgrad, -dg[system.rows], np.zeros(len(system.active))]))
         values.append(value)
-    dw = system.solve(np.column_stack(rhs))[:system.n, :]  # one factorisation for every parameter
+    dw = solve_kkt(system, np.column_stack(rhs))[0][:system.n, :]  # one factorisation for every parameter
     effects = [(path, value, _sd(dist), float(grad @ dw[:, k]))
                for k, ((path, dist), value) in enumerate(zip(resolved, values))]
     meas = float(rec.covariance.initial_speed_sd_mps)

@@ -89,7 +89,7 @@ class Reconstruction:
 
     @property
     def initial_speed_ci95_mps(self) -> tuple[float, float] | None:
-        if self.covariance is None:
+        if self.covariance is None or not math.isfinite(self.covariance.initial_speed_sd_mps):
             return None
         d = Z95 * self.covariance.initial_speed_sd_mps
         return (self.initial_speed_mps - d, self.initial_speed_mps + d)
@@ -127,12 +127,16 @@ class Reconstruction:
 
     def not_pinned(self) -> list[str]:
         """What the evidence does not pin down, in words: every scalar unknown whose 95 % interval is
-        wider than :data:`PIN_LIMITS` allows, and every input profile whose band is wider than its
-        limit somewhere (with the time span). Empty without a covariance."""
+        wider than :data:`PIN_LIMITS` allows or not finite (a direction the evidence leaves free), and
+        every input profile whose band is wider than its limit somewhere (with the time span). Empty
+        without a covariance."""
         if self.covariance is None:
             return []
         out = []
         for name, e in self.estimates().items():
+            if e["ci95"] is None:
+                out.append(f"the {name.replace('_', ' ')} is not pinned by the evidence: no finite 95 % interval")
+                continue
             limit = PIN_LIMITS.get(name, PIN_LIMITS["edr_time_offset"] if e["kind"] == "time" else math.inf) * \
                 (abs(e["value"]) if name == "initial_speed" else 1.0)
             if e["ci95"] and (e["ci95"][1] - e["ci95"][0]) / 2 > limit:
@@ -148,8 +152,10 @@ class Reconstruction:
             if wide.any():
                 k0, k1 = int(np.flatnonzero(wide)[0]), int(np.flatnonzero(wide)[-1])
                 unit, f = _pin_unit({"rad": "angle", "1": "fraction", "N": "force"}[prof.unit], self.case.units)
+                band = (f"its 95 % band is up to +-{half.max() * f:.3g} {unit}".rstrip() if np.isfinite(half.max())
+                        else "no finite 95 % band")
                 out.append(f"the {prof.name.replace('_', ' ')} from {t[k0]:.2f} s to {t[k1]:.2f} s is not pinned by "
-                           f"the evidence: its 95 % band is up to +-{half.max() * f:.3g} {unit}".rstrip())
+                           f"the evidence: {band}")
         out += self._heading_not_pinned() + self._split_not_pinned()
         return out
 
@@ -166,6 +172,8 @@ class Reconstruction:
         k0, k1 = int(np.flatnonzero(wide)[0]), int(np.flatnonzero(wide)[-1])
         span = f"from {t[k0]:.2f} s" if k1 == len(t) - 1 else f"from {t[k0]:.2f} s to {t[k1]:.2f} s"
         lo, hi = psi[k1] - Z95 * sd[k1], psi[k1] + Z95 * sd[k1]
+        if not math.isfinite(sd[k1]):
+            return [f"the heading {span} is not pinned by the evidence: no finite 95 % interval"]
         return [f"the heading {span} is not pinned by the evidence: 95 % at {t[k1]:.2f} s from "
                 f"{math.degrees(lo):.0f} to {math.degrees(hi):.0f} deg"]
 
@@ -213,7 +221,8 @@ class Reconstruction:
         names = [p.name for p in self.profiles]
         j = names.index(name)
         d = Z95 * self.covariance.control_sd[j]
-        return self.C[j] - d, self.C[j] + d
+        prof = self.profiles[j]  # a band the evidence leaves unbounded spans the profile's bounds
+        return np.maximum(self.C[j] - d, prof.lower), np.minimum(self.C[j] + d, prof.upper)
 
     def decision_values(self) -> dict[str, float]:
         """The evidence terms' decisions at the solution, by name."""
@@ -305,7 +314,8 @@ class Reconstruction:
             return {}
         q = np.asarray(tx.f_derived(self.w / self.scale, self.params)[0]).ravel()
         sd = self.covariance.derived_sd if self.covariance is not None else None
-        return {name: (float(q[k]), float(sd[k]) if sd is not None else None) for k, (name, _) in enumerate(tx.derived)}
+        return {name: (float(q[k]), float(sd[k]) if sd is not None and math.isfinite(sd[k]) else None)
+                for k, (name, _) in enumerate(tx.derived)}
 
     def _term_reports(self) -> dict[str, Any]:
         """Each evidence term's report (:meth:`~.evidence.Term.report`), by kind and label."""
@@ -325,14 +335,14 @@ class Reconstruction:
                 suffix = DECISION_SUFFIX.get(d.kind, "")
                 v = float(self.decisions[k])
                 ci = None
-                if self.covariance is not None:
+                if self.covariance is not None and math.isfinite(self.covariance.decision_sd[k]):
                     h = Z95 * float(self.covariance.decision_sd[k])
                     ci = [v - h, v + h]
                 out[f"{d.name}{suffix}"], out[f"{d.name}_ci95{suffix}"] = v, ci
         return out
 
     def _ci(self, values: np.ndarray, sd_name: str) -> list[float] | None:
-        if not len(values) or self.covariance is None:
+        if not len(values) or self.covariance is None or not math.isfinite(getattr(self.covariance, sd_name)[0]):
             return None
         d = Z95 * float(getattr(self.covariance, sd_name)[0])
         return [float(values[0]) - d, float(values[0]) + d]

@@ -38,13 +38,13 @@ The families (:data:`FAMILIES`):
     scene's own frame as ``skid_marks``.
 ``impact_edr``
     Braking (lock-up 20 to 100 %, antilock on or off), straight or in a gentle curve, into an impact
-    that ends the horizon (at 2.5 to 5 s); the recorder's pre-crash speeds at 1 or 2 Hz (whole km/h)
+    that ends the horizon (at 3 to 5 s, whole seconds: the record starts at t = 0); the recorder's pre-crash speeds at 1 or 2 Hz (whole km/h)
     and brake switch, its time zero the impact, and the point of impact of the front-bumper centre
     and the heading there (0.3 m, 5 deg); in a scene's own frame.
 ``edr_record``
     The ``braking_turn`` manoeuvre seen by its recorder alone: speed (whole km/h), yaw rate (0.5
     deg/s), longitudinal and lateral acceleration (0.03 g), steering-wheel angle (2 deg) and the brake
-    switch at 2, 5 or 10 Hz, time zero the horizon's end; no position evidence, so the pose is not an
+    switch at 2, 5 or 10 Hz from t = 0, time zero the horizon's end (3 or 4 s); no position evidence, so the pose is not an
     unknown.
 """
 
@@ -175,8 +175,10 @@ def _edr(rng: np.random.Generator, res: Any, horizon: float, rate_hz: float, noi
 
 def _record(rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float, rate_hz: float, full: bool
             ) -> EdrRecord:
-    """The recorder's pre-crash record, time zero at ``horizon``: speed (1 km/h noise, whole km/h) and the
-    brake switch; with ``full`` also yaw rate, accelerations and steering-wheel angle."""
+    """The recorder's pre-crash record, time zero at ``horizon`` and its first sample at t = 0 (where a
+    reconstruction from it starts: nothing before the record pins the inputs there): speed (1 km/h
+    noise, whole km/h) and the brake switch; with ``full`` also yaw rate, accelerations and
+    steering-wheel angle."""
     t = np.maximum(horizon - np.arange(0.0, horizon + 1e-9, 1.0 / rate_hz)[::-1], 0.0)
     speed = np.round(np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH + rng.normal(0.0, 1.0, len(t)))
     kw: dict[str, Any] = {"speed": Channel(speed * KMH, KMH, "evidence.edr.speed", resolution=KMH),
@@ -285,6 +287,8 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
     sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
     if family in SAME_MANOEUVRE:
         driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed)
+        if family == "edr_record":  # a whole second: the record's first sample at t = 0
+            horizon = float(round(horizon))
         return driver, horizon, veh, () if family == "yaw_marks" else extra, words
 
     def stop_time(driver: DriverInputs, vehicle: Vehicle) -> float | None:
@@ -342,10 +346,10 @@ def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, 
         steer = _table(t, lambda t: amp * _ramp(t, 0.1, 0.5)) if curve else Table.constant()
         driver = _driver(steer, _brake_tables({w: b for w in WHEELS}, t0, width))
         stop = stop_time(driver, veh)
-        t_imp = rng.uniform(2.5, 5.0)
-        if stop is not None:  # the car still moving at the impact
-            t_imp = max(min(t_imp, stop - 0.5), t0 + width + 0.2)
-        horizon = _horizon(t_imp)
+        # a whole second, so that the record's first sample is at t = 0; the car still moving at the impact
+        horizon = float(round(rng.uniform(2.5, 5.0)))
+        if stop is not None and horizon > stop - 0.5:
+            horizon = max(1.0, float(math.floor(stop - 0.5)))
         return driver, horizon, veh, ("brake",), (
             f"braking to {100 * b:.0f} % lock-up from {t0:.2f} s, antilock {'on' if antilock else 'off'}"
             f"{f', in a curve ({math.degrees(amp):+.2f} deg)' if curve else ', straight'}, impact at {horizon:.2f} s")

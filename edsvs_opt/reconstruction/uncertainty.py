@@ -12,6 +12,7 @@ treated as fixed (:func:`held`). 95 % intervals are +-1.96 sigma.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -110,11 +111,50 @@ def initial_speed_gradient(w: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return g
 
 
+RIDGE = 1e-8
+"""The regularisation of a singular KKT matrix, relative to the largest entry of ``H``'s diagonal
+(:func:`ridge_solve`)."""
+
+
+def ridge_solve(system: KKT, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve a singular KKT system column by column: ``H + d I`` and ``-d I`` on the constraints' block
+    at ``d`` = :data:`RIDGE` and at ``d / 100`` (IPOPT's own regularisation, made explicit).
+
+    A KKT matrix is singular where the evidence and the priors leave a direction of the decisions
+    free (with only a point of impact and EDR speeds, a steady steer traded against the initial pose,
+    or an initial yaw rate the tires damp out before anything sees it). A quantity the evidence pins
+    (one orthogonal to those directions) has a solution that changes by ``O(d)`` between the two;
+    one it does not grows as ``1 / d``. Returns the solution at ``d / 100`` and, per column, whether
+    it grew more than tenfold (not pinned: its variance is infinite)."""
+    n, m = system.n, system.n_eq
+    d = RIDGE * max(float(np.max(np.abs(np.asarray(ca.diag(system.K[:n, :n]))))), 1e-300)
+    sols = []
+    for ridge in (d, d / 100):
+        K = system.K + ca.diagcat(ridge * ca.DM.eye(n), -ridge * ca.DM.eye(m))
+        sols.append(np.asarray(ca.Linsol("kkt_ridge", "qr", K.sparsity()).solve(K, ca.DM(rhs))))
+    a, b = sols
+    grow = np.linalg.norm(b[:n], axis=0) / np.maximum(np.linalg.norm(a[:n], axis=0), 1e-300)
+    return b, ~np.isfinite(grow) | (grow > 10.0)
+
+
+def solve_kkt(system: KKT, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``system``'s solution for the columns of ``rhs``, and per column whether it is not pinned: by the
+    factorisation where the KKT matrix is regular (every column pinned), else :func:`ridge_solve`."""
+    try:
+        sol = system.solve(rhs)
+        if np.all(np.isfinite(sol)):
+            return sol, np.zeros(rhs.shape[1], dtype=bool)
+    except RuntimeError:
+        pass
+    return ridge_solve(system, rhs)
+
+
 def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.ndarray, lbw: np.ndarray,
                ubw: np.ndarray, lam_x: np.ndarray | None = None) -> CovarianceInfo | None:
     """The covariance summary at the scaled solution ``ws`` (scaled bounds ``lbw``, ``ubw``; IPOPT's
-    bound multipliers ``lam_x`` decide which bounds bind, see :func:`held`); None if the KKT
-    matrix is singular."""
+    bound multipliers ``lam_x`` decide which bounds bind, see :func:`held`). Where the KKT matrix is
+    singular (directions the evidence leaves free), by :func:`ridge_solve`: a quantity along such a
+    direction gets an infinite sd, the others their sd. None if the solve fails."""
     try:
         sys_ = kkt(tx, ws, params, lbw, ubw, lam_x=lam_x)
     except RuntimeError:
@@ -126,39 +166,39 @@ def covariance(tx, ws: np.ndarray, params: np.ndarray, scale: np.ndarray, w: np.
     # the initial state, controls, theta, tau; then the heading at every node
     sel = list(range(NX)) + list(range(tx.n_x, n)) + [k * NX + IX["psi_rad"] for k in range(tx.N + 1)]
     D = np.asarray(tx.f_derived(ws, params)[1]) if tx.derived else np.zeros((0, n))  # d q / d ws
-    rhs = np.zeros((n + n_eq, len(sel) + len(D)))
+    iu, iv = IX["u_mps"], IX["v_mps"]
+    rhs = np.zeros((n + n_eq, len(sel) + len(D) + 1))
     rhs[sel, np.arange(len(sel))] = 1.0
-    rhs[:n, len(sel):] = D.T
-    try:
-        sol = sys_.solve(rhs)
-    except RuntimeError:
-        return None
+    rhs[:n, len(sel):-1] = D.T
+    rhs[:n, -1] = initial_speed_gradient(w, scale)
+    sol, free = solve_kkt(sys_, rhs)
     # sandwich: B[:, sel] is sol[:n]; the evidence rows of J map it to the residuals
     n_ev = tx.n_evidence
     JQ_all = np.asarray(ca.mtimes(J[:n_ev, :], ca.DM(sol[:n, :])))
-    JQ, JD = JQ_all[:, :len(sel)], JQ_all[:, len(sel):]
-    derived_sd = np.sqrt(np.sum(JD**2, axis=0))
+    JQ, JD = JQ_all[:, :len(sel)], JQ_all[:, len(sel):-1]
+    derived_sd = np.where(free[len(sel):-1], np.inf, np.sqrt(np.sum(JD**2, axis=0)))
     cov_sel = JQ.T @ JQ  # selected x selected, scaled
     cov_scaled = np.zeros((n, len(sel)))
     cov_scaled[sel, :] = cov_sel
     var = np.clip(np.diag(cov_sel), 0.0, np.inf) * scale[sel] ** 2
-    sd = np.sqrt(var)
-    if not np.all(np.isfinite(sd)):
+    sd = np.where(free[:len(sel)], np.inf, np.sqrt(var))
+    if not np.all(np.isfinite(sd) | free[:len(sel)]):
         return None
-    iu, iv = IX["u_mps"], IX["v_mps"]
     cuv = cov_scaled[np.ix_([iu, iv], [iu, iv])]  # columns 0..NX-1 are the initial state
     g = initial_speed_gradient(w, scale)[[iu, iv]]
-    speed_sd = float(np.sqrt(max(g @ cuv @ g, 0.0)))
+    speed_sd = math.inf if free[-1] else float(np.sqrt(max(g @ cuv @ g, 0.0)))
     u0, v0 = w[iu], w[iv]
     spd2 = max(u0 * u0 + v0 * v0, 1e-18)
     gb = np.array([-v0 / spd2 * scale[iu], u0 / spd2 * scale[iv]])  # d atan2(v, u)
-    slip_sd = float(np.sqrt(max(gb @ cuv @ gb, 0.0)))
+    slip_sd = math.inf if free[iu] or free[iv] else float(np.sqrt(max(gb @ cuv @ gb, 0.0)))
     nw = n - tx.n_x  # controls, theta, tau
     nc = len(tx.profiles)
     ctrl = sd[NX:NX + tx.n_c].reshape(tx.nc_nodes, nc).T if tx.n_c else np.zeros((0, 0))
     rest = sd[NX + tx.n_c:NX + nw]
     # the profiles' covariance node by node (controls are stored node-major: nc per node)
     cc = cov_sel[NX:NX + tx.n_c, NX:NX + tx.n_c] * np.outer(scale[sel][NX:NX + tx.n_c], scale[sel][NX:NX + tx.n_c])
+    loose = free[NX:NX + tx.n_c]
+    cc[loose, :], cc[:, loose] = np.inf, np.inf
     ccov = np.stack([cc[k * nc:(k + 1) * nc, k * nc:(k + 1) * nc] for k in range(tx.nc_nodes)]) if nc else None
     return CovarianceInfo(speed_sd, ctrl, rest[:len(tx.theta)], rest[len(tx.theta):], sd[:NX], slip_sd,
                           heading_sd=sd[NX + nw:], control_cov=ccov, derived_sd=derived_sd)
