@@ -108,6 +108,22 @@ def test_noisy_twin_interval_covers_the_truth(truth):
     assert rec.channels["track_x"]["rms_sigma"] == pytest.approx(1.0, abs=0.3)  # residuals at the noise level
 
 
+def test_a_converged_fit_far_from_its_evidence_is_warned_about(truth):
+    """5 cm of noise declared as 5 mm: IPOPT converges, the residuals sit near 10 sigma RMS, and the
+    result says so; at the declared sigma of the noise it says nothing."""
+    from edsvs_opt.reconstruction.diagnostics import fit_rms_sigma
+    from edsvs_opt.reconstruction.result import FIT_WARNING_SIGMA
+
+    case = _problem(truth, noise=0.05, seed=3)
+    tr = case.evidence.first(Track)
+    small = replace(tr, x=replace(tr.x, sigma=0.005), y=replace(tr.y, sigma=0.005))
+    rec = edsvs_opt.reconstruct(replace(case, evidence=Evidence(terms=(small,))))
+    fit = fit_rms_sigma(rec.channels)
+    assert rec.success and fit > FIT_WARNING_SIGMA
+    assert sum(w.startswith(f"the fit leaves the evidence {fit:.2g} sigma RMS from the model") for w in rec.warnings()) == 1
+    assert not any("sigma RMS" in w for w in edsvs_opt.reconstruct(case).warnings())
+
+
 def test_coverage_over_noisy_seeds_is_near_95_percent(truth):
     # 12 seeds through one built solver (the layout is the same; only the data change).
     v0 = truth.output("speed_mps")[0]

@@ -58,18 +58,37 @@ def test_the_prior_applies_only_where_the_initial_yaw_rate_is_an_unknown():
     assert len(prior_rows(held, ws)) == len(prior_rows(free, ws)) - 1
 
 
-def test_the_prior_applies_only_with_a_track():
+def test_the_prior_applies_without_a_track_too_but_not_to_a_car_sliding_from_the_start():
+    """A rest position alone: the prior is in (a transient's drag could follow EDR speeds as well as a
+    track's noise); the same case with a known brake locking every wheel at t = 0: it is not (the
+    sliding car's yaw acceleration jumps with the sign of its yaw rate)."""
+    from edsvs_opt.controls import Table
+    from edsvs_opt.layout import WHEELS
     from edsvs_opt.reconstruction.evidence import Evidence, RestPosition
+    from edsvs_opt.reconstruction.transcription import layout_key, sliding_at_start, steady_start_applies
 
     tracked, _ = small_transcription()
-    assert tracked.case.evidence.has_timed_positions
     rest = Evidence((RestPosition(30.0, 1.0, None, 0.1, 0.05),))  # a position, but no track
     case = replace(tracked.case, evidence=rest)
     assert not rest.has_timed_positions and "initial_yaw_rate" in case.settings.unknowns
+    assert steady_start_applies(case) and not sliding_at_start(case)
     on = Transcription(case, compile=False)
     off = Transcription(replace(case, settings=replace(case.settings, steady_start_radps2=None)), compile=False)
     ws = np.random.default_rng(5).uniform(0.0, 1.0, on.n_w)
-    assert len(prior_rows(on, ws)) == len(prior_rows(off, ws)) == len(prior_rows(tracked, ws)) - 1
+    assert len(prior_rows(on, ws)) == len(prior_rows(off, ws)) + 1 == len(prior_rows(tracked, ws))
+
+    unknowns = tuple(u for u in case.settings.unknowns if u != "brake")
+    locked = replace(case.driver, brake={w: Table.constant(1.0) for w in WHEELS})
+    slide = replace(case, problem=replace(case.problem, driver=locked),
+                    settings=replace(case.settings, unknowns=unknowns))
+    assert sliding_at_start(slide) and not steady_start_applies(slide)
+    later = replace(locked, brake={w: Table((0.0, 0.3, 0.35), (0.0, 0.0, 1.0)) for w in WHEELS})
+    assert not sliding_at_start(replace(slide, problem=replace(slide.problem, driver=later)))
+    nolock = Transcription(slide, compile=False)
+    unlocked = replace(slide, problem=replace(slide.problem, driver=later))
+    assert len(prior_rows(Transcription(unlocked, compile=False), ws[:nolock.n_w])) == \
+        len(prior_rows(nolock, ws[:nolock.n_w])) + 1
+    assert layout_key(slide) != layout_key(unlocked)
 
 
 def test_a_problem_file_sets_the_prior_in_its_units(tmp_path):

@@ -35,6 +35,13 @@ says that the motion is not yet continuous there."""
 INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation")
 
 
+def fit_rms_sigma(channels: dict[str, dict]) -> float:
+    """The RMS of every evidence residual in sigma units, over all channels (NaN without any)."""
+    count = sum(c["n"] for c in channels.values())
+    r2 = sum(c["rms_sigma"] ** 2 * c["n"] for c in channels.values())
+    return math.sqrt(r2 / count) if count else math.nan
+
+
 def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray, channels: dict,
                      speed_mps: float = math.nan, scale: np.ndarray | None = None) -> list[str]:
     """What went wrong, in physics words and honestly: how IPOPT stopped, how well its last iterate
@@ -45,9 +52,7 @@ def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray
     pre = last.get("approach_iterations", 0)
     n = last["iterations"] - pre  # the exact solve's, which max_iterations limits
     after = f" (after {pre} on the projected Hessian)" if pre else ""
-    r = np.concatenate([[c["rms_sigma"] ** 2 * c["n"]] for c in channels.values()] or [np.zeros(1)])
-    count = sum(c["n"] for c in channels.values())
-    fit = math.sqrt(float(r.sum()) / count) if count else math.nan
+    fit = fit_rms_sigma(channels)
     where = f"the last iterate fits the evidence to {fit:.2g} sigma RMS (initial speed {speed_mps:.2f} m/s = " \
             f"{speed_mps / 0.44704:.1f} mph, no interval)"
     if status == "Maximum_Iterations_Exceeded":

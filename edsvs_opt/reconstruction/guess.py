@@ -401,29 +401,35 @@ def _aligned(case: Case, res: Any, init: Any) -> Any:
     path, and of the moved run's end against the rest; exact on a level road, where a moved run is
     the run from the moved start. No exact run is repeated."""
     from .evidence import RestPosition, TireMark, body_point
+    from .evidence.marks import nearest_on_polyline
 
-    t, X, Y, P = res.time_s, res.state("x_m"), res.state("y_m"), res.state("psi_rad")
+    t, X, Y = res.time_s, res.state("x_m"), res.state("y_m")
     x0, y0 = init.x_m, init.y_m
     nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
+    run = RunContext(t, {f: res.state(f) for f in IX}, {}, case.settings.horizon_s)
     ev = case.evidence.resolved(case.vehicle, RunContext.of_run(res, {}, case.settings.horizon_s), nodes)
     marks = [m for m in ev.terms if isinstance(m, TireMark)]
     rest = ev.first(RestPosition)
+    paths = [m._path(m.wheel_offset_m, run) for m in marks]  # each wheel's path, in the run's own place
 
-    def moved(v: np.ndarray) -> RunContext:
+    def moved(v: np.ndarray, x: np.ndarray, y: np.ndarray, back: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Points of the run's place moved by ``v`` (turned by v[0] about the start, shifted by v[1:]), or
+        with ``back`` points of the moved place taken back."""
         c, s = math.cos(v[0]), math.sin(v[0])
-        states = {f: res.state(f) for f in IX}
-        states |= {"x_m": x0 + v[1] + c * (X - x0) - s * (Y - y0), "y_m": y0 + v[2] + s * (X - x0) + c * (Y - y0),
-                   "psi_rad": P + v[0]}
-        return RunContext(t, states, {}, case.settings.horizon_s)
+        if back:
+            dx, dy = x - x0 - v[1], y - y0 - v[2]
+            return x0 + c * dx + s * dy, y0 - s * dx + c * dy
+        return x0 + v[1] + c * (x - x0) - s * (y - y0), y0 + v[2] + s * (x - x0) + c * (y - y0)
 
     def residuals(v: np.ndarray) -> np.ndarray:
-        ctx, out = moved(v), []
-        for m in marks:
-            tj, _ = m._nearest(m.wheel_offset_m, ctx)
-            px, py = body_point(NUMPY, *ctx.pose(tj), m.wheel_offset_m)
+        # the moved path's nearest point to a survey point is the moved nearest point to the point taken back
+        out = []
+        for m, path in zip(marks, paths):
+            tj, _ = nearest_on_polyline(*path, *moved(v, m.x_m, m.y_m, back=True))
+            px, py = moved(v, *body_point(NUMPY, *run.pose(tj), m.wheel_offset_m))
             out += [(px - m.x_m) / m.sigma_m, (py - m.y_m) / m.sigma_m]
         if rest is not None:
-            xe, ye, _ = ctx.pose(np.array([t[-1]]))
+            xe, ye = moved(v, X[-1:], Y[-1:])
             out += [(xe - rest.x_m) / rest.sigma_position_m, (ye - rest.y_m) / rest.sigma_position_m]
         return np.concatenate(out) if out else np.zeros(0)
 

@@ -13,6 +13,7 @@ from ..layout import INPUTS
 from ..units import DISPLAY
 from ..results import _atomic_write
 from .context import IX, RunContext, mark_flags
+from .diagnostics import fit_rms_sigma
 from .uncertainty import Z95
 
 
@@ -271,6 +272,11 @@ class Reconstruction:
         if dev > REPLAY_WARNING_M:
             out.append(f"the exact model replayed with these inputs departs {dev:.2f} m from the observed path "
                        f"(more than {REPLAY_WARNING_M} m): treat the reconstruction with care")
+        fit = fit_rms_sigma(self.channels)
+        if self.success and fit > FIT_WARNING_SIGMA:
+            out.append(f"the fit leaves the evidence {fit:.2g} sigma RMS from the model (about 1 is expected): a "
+                       f"local solution, sigmas set too small, or a model that cannot follow the evidence (see "
+                       f"residual_rms_sigma per channel): treat the reconstruction with care")
         if self.replay is not None and self.replay.termination not in ("end_time", "at_rest"):
             out.append(f"the exact replay ended early: {self.replay.messages[-1]}")
         return out
@@ -378,6 +384,8 @@ DECISION_SUFFIX = {"time": "_s", "length": "_m", "angle": "_rad", "speed": "_mps
 """Unit suffix of a decision's ``summary.json`` keys, by its kind."""
 
 REPLAY_WARNING_M = 0.5
+FIT_WARNING_SIGMA = 3.0
+"""A converged fit whose evidence residuals exceed this RMS, in sigma units, is warned about."""
 
 PIN_LIMITS = {"initial_speed": 0.05, "initial_x": 1.0, "initial_y": 1.0, "initial_heading": math.radians(10.0),
               "initial_yaw_rate": math.radians(20.0), "initial_sideslip": math.radians(5.0), "friction_factor": 0.1,

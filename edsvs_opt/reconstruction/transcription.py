@@ -164,8 +164,7 @@ class Transcription:
         for j, prof in enumerate(self.profiles):
             huber = rec.rate_prior == "huber" and prof.name != "steer"
             reg.append(rate_prior_rows(C[j, 1:] - C[j, :-1], h, prof.rate_scale, huber).T)
-        if rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and \
-                pr.evidence.has_timed_positions:
+        if steady_start_applies(pr):
             # steady start: the first interval's mean yaw acceleration, one observation of 0
             ir = IX["r_radps"]
             reg.append((X[ir, 1] - X[ir, 0]) / (h * rec.steady_start_radps2))
@@ -396,6 +395,22 @@ def rate_prior_rows(dc: Any, h: float, rate_scale: float, huber: bool = False) -
     return d
 
 
+def sliding_at_start(case: Case) -> bool:
+    """Whether a known brake holds a wheel locked (lock-up 1) at t = 0: the car slides from the start."""
+    drv = case.driver
+    u0 = drv.values_at(np.array([0.0]))[0]
+    return any(mode == "lockup" and u0[INPUTS.index(f"brake_{w}")] >= 1.0 - 1e-9
+               for w, mode in drv.modes("brake").items())
+
+
+def steady_start_applies(case: Case) -> bool:
+    """Whether the steady-start prior is in the NLP: set, the initial yaw rate an unknown, and the car
+    not sliding at t = 0 (:func:`sliding_at_start`: its yaw acceleration jumps with the sign of its yaw
+    rate there, which the prior would make a cliff at zero yaw rate)."""
+    rec = case.settings
+    return rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and not sliding_at_start(case)
+
+
 def layout_key(case: Case) -> str:
     """Everything about a reconstruction case that fixes its NLP's shape (not its data values)."""
     ev, rec, pr = case.evidence, case.settings, case.problem
@@ -403,5 +418,5 @@ def layout_key(case: Case) -> str:
                                       corrector_iterations=1)
     parts = [repr(rec), structure.key, repr(pr.driver.modes("brake")), repr(pr.driver.modes("throttle")),
              str(len(pr.vehicle.rolloff.slip)), repr(pr.surface.sloped), repr(pr.vehicle.max_steer_rad),
-             repr(pr.vehicle.mass_kg), ev.layout()]
+             repr(pr.vehicle.mass_kg), ev.layout(), repr(steady_start_applies(case))]
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:24]

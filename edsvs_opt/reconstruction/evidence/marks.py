@@ -66,6 +66,28 @@ twin solves in a tenth of the time of windows over the whole horizon). A solutio
 moves the windows there and solves again (``solve.WINDOW_MOVES``)."""
 
 
+def nearest_on_polyline(t: np.ndarray, x: np.ndarray, y: np.ndarray, px: np.ndarray, py: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Per point ``(px, py)``, the time of the nearest point of the polyline ``(t, x, y)`` and the
+    distance to it, m: the point projected on the segments either side of its nearest vertex
+    (continuous in the motion, unlike the vertex). The nearest vertex from ``|p|^2 - 2 p.v + |v|^2``
+    about the points' centre (one matrix product)."""
+    cx, cy = float(np.mean(px)), float(np.mean(py))
+    vx, vy, qx, qy = x - cx, y - cy, px - cx, py - cy
+    d2 = (vx * vx + vy * vy)[None, :] - 2.0 * (np.outer(qx, vx) + np.outer(qy, vy))
+    k = np.argmin(d2, axis=1)
+    best_t, best_d = t[k], np.hypot(x[k] - px, y[k] - py)
+    for a in (np.maximum(k - 1, 0), np.minimum(k, len(t) - 2)):  # the segments either side of vertex k
+        ex, ey = x[a + 1] - x[a], y[a + 1] - y[a]
+        L2 = np.maximum(ex * ex + ey * ey, 1e-18)
+        f = np.clip(((px - x[a]) * ex + (py - y[a]) * ey) / L2, 0.0, 1.0)
+        d = np.hypot(x[a] + f * ex - px, y[a] + f * ey - py)
+        closer = d < best_d
+        best_t = np.where(closer, t[a] + f * (t[a + 1] - t[a]), best_t)
+        best_d = np.where(closer, d, best_d)
+    return best_t, best_d
+
+
 @dataclass(frozen=True)
 class TireMark(Term):
     """A surveyed tire mark.
@@ -204,22 +226,9 @@ class TireMark(Term):
         return t, x, y
 
     def _nearest(self, offset: tuple[float, float], ctx: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Per survey point, the path time of the wheel's nearest path point and the distance to it, m:
-        the point projected on the path's polyline (continuous in the motion, unlike its nearest
-        vertex)."""
-        t, x, y = self._path(offset, ctx)
-        d2 = (x[None, :] - self.x_m[:, None]) ** 2 + (y[None, :] - self.y_m[:, None]) ** 2
-        k = np.argmin(d2, axis=1)
-        best_t, best_d = t[k], np.sqrt(d2[np.arange(self.n), k])
-        for a in (np.maximum(k - 1, 0), np.minimum(k, len(t) - 2)):  # the segments either side of vertex k
-            ex, ey = x[a + 1] - x[a], y[a + 1] - y[a]
-            L2 = np.maximum(ex * ex + ey * ey, 1e-18)
-            f = np.clip(((self.x_m - x[a]) * ex + (self.y_m - y[a]) * ey) / L2, 0.0, 1.0)
-            d = np.hypot(x[a] + f * ex - self.x_m, y[a] + f * ey - self.y_m)
-            closer = d < best_d
-            best_t = np.where(closer, t[a] + f * (t[a + 1] - t[a]), best_t)
-            best_d = np.where(closer, d, best_d)
-        return best_t, best_d
+        """Per survey point, the path time of the wheel's nearest path point and the distance to it, m
+        (:func:`nearest_on_polyline` of the wheel's path)."""
+        return nearest_on_polyline(*self._path(offset, ctx), self.x_m, self.y_m)
 
     def _rms_to_path(self, offset: tuple[float, float], ctx: Any) -> float:
         return float(np.sqrt(np.mean(self._nearest(offset, ctx)[1] ** 2)))
