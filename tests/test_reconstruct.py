@@ -124,6 +124,30 @@ def test_a_converged_fit_far_from_its_evidence_is_warned_about(truth):
     assert not any("sigma RMS" in w for w in edsvs_opt.reconstruct(case).warnings())
 
 
+def test_a_converged_fit_far_from_its_evidence_sends_the_search_on_to_a_finer_homotopy(truth, monkeypatch):
+    """The first attempt converges but is taken for a fit far from the evidence: the finer homotopy
+    runs too, and of the two converged attempts the better objective is kept (both in the record)."""
+    from edsvs_opt.reconstruction import solve as solve_mod
+
+    calls = []
+    real = solve_mod._fits
+
+    def fits(tx, attempt):
+        calls.append(attempt[0][-1]["objective"])
+        return len(calls) > 1 and real(tx, attempt)
+
+    monkeypatch.setattr(solve_mod, "_fits", fits)
+    rec = edsvs_opt.reconstruct(_problem(truth, noise=0.05, seed=3, smoothing=(0.05, 0.01)))
+    assert rec.success and len(calls) == 2
+    assert sorted(st["smoothing"] for st in rec.stages) == pytest.approx(sorted([0.05, 0.01, 0.05, 0.01,
+                                                                                 math.sqrt(0.05 * 0.01)]))
+    assert rec.stages[-1]["objective"] == min(calls)  # the chosen attempt's stages come last
+    first = [st for st in rec.stages if st["smoothing"] == 0.05]  # one solve, reused by the finer homotopy
+    assert sorted(st["iterations"] for st in first)[0] == 0 < sorted(st["iterations"] for st in first)[1]
+    assert first[0]["objective"] == first[1]["objective"]
+    assert rec.iterations == sum(st["iterations"] for st in rec.stages)
+
+
 def test_coverage_over_noisy_seeds_is_near_95_percent(truth):
     # 12 seeds through one built solver (the layout is the same; only the data change).
     v0 = truth.output("speed_mps")[0]

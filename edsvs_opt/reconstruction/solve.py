@@ -155,8 +155,9 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     ``case.settings.smoothing``; solved by IPOPT on the exact Hessian (or Gauss-Newton, by
     ``reconstruction.hessian``). Where the evidence shows loss of control, a second start (a simulated
     hypothesis or the track's guess, see :func:`~.guess.hypothesis_starts`) is solved when the first
-    does not converge, and where no start converges, every start again on a finer homotopy
-    (:func:`finer`: a stage at the geometric mean between each two). The solution is replayed
+    does not converge to a fit within :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence, and where
+    none does, every start again on a finer homotopy (:func:`finer`: a stage at the geometric mean
+    between each two); the converged attempt that fits best is kept. The solution is replayed
     through the exact model and the mismatch reported.
 
     Parameters
@@ -198,16 +199,20 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         attempts = []
         sm = tuple(case.settings.smoothing)
         fine = finer(sm)
-        # every start on the settings' homotopy; where none converges, every start on a finer one
+        # every start on the settings' homotopy; where none converges to a fit within
+        # FIT_WARNING_SIGMA of the evidence, every start on a finer one
+        ok, memo = False, {}
         for schedule in [sm] + ([fine] if not moved and fine != sm else []):
             for start, (guess, C0) in enumerate(starts):
-                attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule))
-                if attempts[-1][0][-1]["success"]:
+                attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule, memo))
+                ok = _fits(tx, attempts[-1])
+                if ok:
                     break
-            if attempts[-1][0][-1]["success"]:
+            if ok:
                 break
-        # the converged attempt, else the one that fits best; its stages are the last of the record
-        chosen = attempts[-1] if attempts[-1][0][-1]["success"] else min(attempts, key=lambda a: a[0][-1]["objective"])
+        # the converged attempt that fits best, else the attempt that fits best; its stages are the last
+        converged = [a for a in attempts if a[0][-1]["success"]]
+        chosen = min(converged or attempts, key=lambda a: a[0][-1]["objective"])
         stages += [st for a in attempts if a is not chosen for st in a[0]] + chosen[0]
         _, w, params, scale, lbw, ubw, lam_g, lam_x = chosen
         X, C, _, D = (np.asarray(ca.evalf(v)) for v in tx.split(ca.DM(w)))
@@ -229,6 +234,18 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     return rec
 
 
+def _fits(tx: Transcription, attempt: tuple) -> bool:
+    """Whether a homotopy attempt converged to a fit within :data:`~.result.FIT_WARNING_SIGMA` RMS of
+    the evidence (a converged fit far from it is a local solution, or a sign to try the other starts)."""
+    from .result import FIT_WARNING_SIGMA
+
+    stages, w, params, scale = attempt[:4]
+    if not stages[-1]["success"] or not np.all(np.isfinite(w)):
+        return False
+    r_ev = np.asarray(tx.f_res(w / scale, params)[0]).ravel()
+    return not r_ev.size or float(np.sqrt(np.mean(r_ev**2))) <= FIT_WARNING_SIGMA
+
+
 def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
     """The homotopy with a stage at the geometric mean between each two of ``smoothing``'s."""
     out = [smoothing[0]]
@@ -238,10 +255,13 @@ def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
 
 
 def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: np.ndarray, verbose: bool,
-              on_stage: Callable[[dict], None] | None, start: int, schedule: tuple[float, ...] | None = None
+              on_stage: Callable[[dict], None] | None, start: int, schedule: tuple[float, ...] | None = None,
+              memo: dict | None = None
               ) -> tuple[list[dict], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, Any, Any]:
     """The smoothing stages of ``schedule`` (default the settings') from one start (``start`` numbers it
-    in the stage records).
+    in the stage records). ``memo`` keeps each start's first stage: a finer homotopy that begins with
+    the same width from the same start takes its result (recorded with 0 iterations) instead of
+    solving it again.
 
     A stage that fails after a converged one is solved again from that one's solution, after a
     stage at the geometric mean of the two widths (a shorter continuation step), at most
@@ -258,23 +278,30 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         last = k == len(schedule) - 1
         stage_limit = min(rec.stage_max_iterations, rec.max_iterations)
         scale, params, lbw, ubw, w0 = _vectors(tx, case, eps, guess, C0)
-        start_w = (w0 if w is None else w) / scale
-        kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
-                              "ubg": ubg}
-        if lam_g is not None:
-            kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
-        approach, polish = (_approach(tx, kw, level, stage_limit) if last and rec.approach == "projected"
-                            and tx.hess_projected is not None else (0, False))
-        solver = tx.solver(level, None if last else stage_limit, warm_start=not last, polish=polish)
-        sol = solver(**kw)
-        st = solver.stats()
-        w = np.asarray(sol["x"]).ravel() * scale
-        lam_g, lam_x = sol["lam_g"], sol["lam_x"]
-        g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
-        stages.append({"smoothing": eps, "status": st["return_status"],
-                       "iterations": approach + int(st["iter_count"]), "approach_iterations": approach,
-                       "success": bool(st["success"]), "objective": float(sol["f"]),
-                       "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
+        key = (start, eps, last) if w is None else None  # a first stage from the start itself
+        if memo is not None and key in memo:  # solved before, on another homotopy: the same result
+            record, w, lam_g, lam_x = memo[key]
+            stages.append(record | {"iterations": 0, "approach_iterations": 0})
+        else:
+            start_w = (w0 if w is None else w) / scale
+            kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
+                                  "ubg": ubg}
+            if lam_g is not None:
+                kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
+            approach, polish = (_approach(tx, kw, level, stage_limit) if last and rec.approach == "projected"
+                                and tx.hess_projected is not None else (0, False))
+            solver = tx.solver(level, None if last else stage_limit, warm_start=not last, polish=polish)
+            sol = solver(**kw)
+            st = solver.stats()
+            w = np.asarray(sol["x"]).ravel() * scale
+            lam_g, lam_x = sol["lam_g"], sol["lam_x"]
+            g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
+            stages.append({"smoothing": eps, "status": st["return_status"],
+                           "iterations": approach + int(st["iter_count"]), "approach_iterations": approach,
+                           "success": bool(st["success"]), "objective": float(sol["f"]),
+                           "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
+            if memo is not None and key is not None:
+                memo[key] = (stages[-1], w, lam_g, lam_x)
         if on_stage is not None:
             on_stage(stages[-1])
         finite = bool(np.all(np.isfinite(w)))
