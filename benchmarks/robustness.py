@@ -1,10 +1,12 @@
 """Robustness benchmark: does the reconstruction converge, and are its intervals honest, on fresh cases?
 
 Random twin cases (``edsvs_opt.reconstruction.twins``: seeded, simulated by the exact model at 1 ms,
-evidence sampled with noise) in five families: lane change / curve, straight braking (antilock on and
-off), braking in a turn, spin to rest (with and without a surveyed rest heading), throttle. Each is
-reconstructed with default settings and the unknowns a user would name (initial speed, pose and yaw
-rate, steer, and brake or throttle per axle where the family uses them).
+evidence sampled with noise) in the families of ``twins.FAMILIES``: lane change / curve, straight
+braking (antilock on and off), braking in a turn, spin to rest (with and without a surveyed rest
+heading), throttle, skid marks and a spin's yaw marks at a scene, braking into an impact (EDR speeds
+and the point of impact), and the EDR's full record alone. Each is reconstructed with default
+settings and the unknowns a user would name (initial speed, pose and yaw rate where anything places
+the vehicle, steer, and brake or throttle per axle where the family uses them).
 
 Reported per family and pooled: the solved fraction; the coverage of the initial speed's 95 % interval;
 the sd of z = (estimate - truth) / sd (1 for honest intervals); median and max iterations and solve

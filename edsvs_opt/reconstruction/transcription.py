@@ -47,6 +47,11 @@ share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
 """IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
 scales), in a homotopy stage before the last."""
+WARM_START_SETTLED = {"acceptable_tol": 1.0, "acceptable_iter": 5, "acceptable_obj_change_tol": 1e-6,
+                      "acceptable_constr_viol_tol": WARM_START_GAP}
+"""A stage before the last also stops once its objective has settled: five iterates in a row within
+1e-6 (relative), at a KKT error below 1 and gaps within :data:`WARM_START_GAP` (a scene's first
+stage had sat at its final objective for 130 iterations, the KKT error between 1e-2 and 10)."""
 POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
           "warm_start_mult_bound_push": 1e-6}
 """IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
@@ -346,7 +351,7 @@ class Transcription:
         """The IPOPT solver (built once per print level, iteration limit and kind; default the settings').
 
         ``warm_start``: for a homotopy stage that only starts the next one, converged at
-        :data:`WARM_START_TOL` and :data:`WARM_START_GAP`: its solution is a
+        :data:`WARM_START_TOL` and :data:`WARM_START_GAP` or settled (:data:`WARM_START_SETTLED`): its solution is a
         start, and driving the barrier further down there only spends iterations (and, near a lock-up
         boundary, can throw a nearly converged stage into restoration).
         ``projected``: on :attr:`hess_projected` (the exact Hessian where there is none).
@@ -359,7 +364,7 @@ class Transcription:
                 ipopt["max_iter"] = max_iterations
             if warm_start:
                 ipopt |= {"tol": WARM_START_TOL, "compl_inf_tol": WARM_START_TOL,
-                          "constr_viol_tol": WARM_START_GAP}
+                          "constr_viol_tol": WARM_START_GAP, **WARM_START_SETTLED}
             if polish:
                 ipopt |= POLISH
             hess = {"hess_lag": self.hess_projected} if projected else {}
