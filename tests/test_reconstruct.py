@@ -148,6 +148,19 @@ def test_a_converged_fit_far_from_its_evidence_sends_the_search_on_to_a_finer_ho
     assert rec.iterations == sum(st["iterations"] for st in rec.stages)
 
 
+def test_evidence_that_begins_late_is_warned_about(truth):
+    """The same track from 0.67 s on: the steer before it follows the prior alone, and the result says so."""
+    case = _problem(truth, noise=0.05, seed=3)
+    tr = case.evidence.first(Track)
+    keep = tr.time_s > 0.65
+    late = replace(tr, time_s=tr.time_s[keep], x=replace(tr.x, values=tr.x.values[keep]),
+                   y=replace(tr.y, values=tr.y.values[keep]))
+    rec = edsvs_opt.reconstruct(replace(case, evidence=Evidence(terms=(late,))))
+    assert rec.success
+    assert [w for w in rec.warnings() if w.startswith("the timed evidence begins at 0.67 s")]
+    assert not any("timed evidence" in w for w in edsvs_opt.reconstruct(case).warnings())
+
+
 def test_coverage_over_noisy_seeds_is_near_95_percent(truth):
     # 12 seeds through one built solver (the layout is the same; only the data change).
     v0 = truth.output("speed_mps")[0]

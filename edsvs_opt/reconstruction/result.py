@@ -272,6 +272,11 @@ class Reconstruction:
         if dev > REPLAY_WARNING_M:
             out.append(f"the exact model replayed with these inputs departs {dev:.2f} m from the observed path "
                        f"(more than {REPLAY_WARNING_M} m): treat the reconstruction with care")
+        late = self._evidence_starts_late()
+        if late is not None:
+            out.append(f"the timed evidence begins at {late:.2f} s: before it the reconstructed inputs follow the "
+                       f"prior alone, and the state at t = 0 leans on that; start the clock (t = 0) at the first "
+                       f"observation")
         fit = fit_rms_sigma(self.channels)
         if self.success and fit > FIT_WARNING_SIGMA:
             out.append(f"the fit leaves the evidence {fit:.2g} sigma RMS from the model (about 1 is expected): a "
@@ -280,6 +285,21 @@ class Reconstruction:
         if self.replay is not None and self.replay.termination not in ("end_time", "at_rest"):
             out.append(f"the exact replay ended early: {self.replay.messages[-1]}")
         return out
+
+    def _evidence_starts_late(self) -> float | None:
+        """The first observation time where the timed evidence begins more than
+        :data:`EVIDENCE_START_WARNING_S` (or two intervals) after t = 0 while inputs are reconstructed
+        and nothing untimed (a mark) can place the start; else None."""
+        from .evidence import TireMark
+
+        ev = self.case.evidence
+        t = ev.times()
+        t = t[np.isfinite(t)]
+        if not self.profiles or not len(t) or any(isinstance(term, TireMark) for term in ev.terms):
+            return None
+        first = float(t.min())
+        limit = max(EVIDENCE_START_WARNING_S, 2 * self.case.settings.interval_s)
+        return first if first > limit + 1e-9 else None
 
     def summary(self) -> dict[str, Any]:
         ci = self.initial_speed_ci95_mps
@@ -384,6 +404,8 @@ DECISION_SUFFIX = {"time": "_s", "length": "_m", "angle": "_rad", "speed": "_mps
 """Unit suffix of a decision's ``summary.json`` keys, by its kind."""
 
 REPLAY_WARNING_M = 0.5
+EVIDENCE_START_WARNING_S = 0.25
+"""Timed evidence that begins later than this after t = 0 (with inputs reconstructed) is warned about."""
 FIT_WARNING_SIGMA = 3.0
 """A converged fit whose evidence residuals exceed this RMS, in sigma units, is warned about."""
 
