@@ -197,25 +197,6 @@ def test_a_warm_start_stage_stops_at_its_looser_tolerance(truth, monkeypatch):
     assert warm.initial_speed_mps == pytest.approx(tight.initial_speed_mps, abs=1e-4)
 
 
-def test_a_warm_start_stage_also_stops_once_its_objective_has_settled(truth, monkeypatch):
-    import casadi as ca
-
-    from edsvs_opt.reconstruction import solve as solve_mod
-    from edsvs_opt.reconstruction.transcription import WARM_START_GAP, WARM_START_SETTLED
-
-    seen = []
-    real = ca.nlpsol
-    monkeypatch.setattr(ca, "nlpsol", lambda name, plugin, nlp, opts: seen.append(opts["ipopt"]) or
-                        real(name, plugin, nlp, opts))
-    tx = solve_mod.transcription(_problem(truth, intervals=20), compile=False)
-    tx.solver(1, 7, warm_start=True)
-    tx.solver(2, None, warm_start=False)
-    warm, last = seen
-    assert {k: warm[k] for k in WARM_START_SETTLED} == WARM_START_SETTLED
-    assert warm["acceptable_constr_viol_tol"] == WARM_START_GAP and warm["max_iter"] == 7
-    assert last["acceptable_obj_change_tol"] == 1e-8 and last["acceptable_constr_viol_tol"] == 1e-8
-
-
 def test_initial_sideslip_bound_is_enforced(truth):
     # the truth starts with no sideslip; a bound of [0.01, 0.02] rad must hold it at 0.01, active
     pr = _problem(truth, intervals=40)

@@ -91,6 +91,18 @@ def test_the_prior_applies_without_a_track_too_but_not_to_a_car_sliding_from_the
     assert layout_key(slide) != layout_key(unlocked)
 
 
+def test_the_prior_stays_out_of_a_scene_whose_marks_draw_the_path():
+    from edsvs_opt.reconstruction.evidence import Evidence, RestPosition, TireMark
+    from edsvs_opt.reconstruction.transcription import steady_start_applies
+
+    tracked, _ = small_transcription()
+    mark = TireMark(np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.0, 0.1]), 0.05, "lf", "yaw", "m1")
+    scene = replace(tracked.case, evidence=Evidence((RestPosition(30.0, 1.0, None, 0.1, 0.05), mark)))
+    assert not steady_start_applies(scene)
+    with_track = replace(tracked.case, evidence=Evidence(tuple(tracked.case.evidence.terms) + (mark,)))
+    assert steady_start_applies(with_track) and steady_start_applies(tracked.case)
+
+
 def test_a_problem_file_sets_the_prior_in_its_units(tmp_path):
     assert load(tmp_path, changed("reconstruction.steady_start", "100 deg/s^2")).settings.steady_start_radps2 \
         == pytest.approx(math.radians(100.0), rel=1e-12)

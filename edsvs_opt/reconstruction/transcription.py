@@ -47,11 +47,6 @@ share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
 """IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
 scales), in a homotopy stage before the last."""
-WARM_START_SETTLED = {"acceptable_tol": 1.0, "acceptable_iter": 5, "acceptable_obj_change_tol": 1e-6,
-                      "acceptable_constr_viol_tol": WARM_START_GAP}
-"""A stage before the last also stops once its objective has settled: five iterates in a row within
-1e-6 (relative), at a KKT error below 1 and gaps within :data:`WARM_START_GAP` (a scene's first
-stage had sat at its final objective for 130 iterations, the KKT error between 1e-2 and 10)."""
 POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
           "warm_start_mult_bound_push": 1e-6}
 """IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
@@ -351,7 +346,7 @@ class Transcription:
         """The IPOPT solver (built once per print level, iteration limit and kind; default the settings').
 
         ``warm_start``: for a homotopy stage that only starts the next one, converged at
-        :data:`WARM_START_TOL` and :data:`WARM_START_GAP` or settled (:data:`WARM_START_SETTLED`): its solution is a
+        :data:`WARM_START_TOL` and :data:`WARM_START_GAP`: its solution is a
         start, and driving the barrier further down there only spends iterations (and, near a lock-up
         boundary, can throw a nearly converged stage into restoration).
         ``projected``: on :attr:`hess_projected` (the exact Hessian where there is none).
@@ -364,7 +359,7 @@ class Transcription:
                 ipopt["max_iter"] = max_iterations
             if warm_start:
                 ipopt |= {"tol": WARM_START_TOL, "compl_inf_tol": WARM_START_TOL,
-                          "constr_viol_tol": WARM_START_GAP, **WARM_START_SETTLED}
+                          "constr_viol_tol": WARM_START_GAP}
             if polish:
                 ipopt |= POLISH
             hess = {"hess_lag": self.hess_projected} if projected else {}
@@ -409,11 +404,19 @@ def sliding_at_start(case: Case) -> bool:
 
 
 def steady_start_applies(case: Case) -> bool:
-    """Whether the steady-start prior is in the NLP: set, the initial yaw rate an unknown, and the car
-    not sliding at t = 0 (:func:`sliding_at_start`: its yaw acceleration jumps with the sign of its yaw
-    rate there, which the prior would make a cliff at zero yaw rate)."""
-    rec = case.settings
-    return rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and not sliding_at_start(case)
+    """Whether the steady-start prior is in the NLP: set, the initial yaw rate an unknown, the car not
+    sliding at t = 0 (:func:`sliding_at_start`: its yaw acceleration jumps with the sign of its yaw
+    rate there, which the prior would make a cliff at zero yaw rate), and the start's yaw either seen
+    by a track (whose first frames' noise a transient would follow) or not seen at all (EDR speeds, a
+    point of impact: a transient's drag would follow their noise). Marks without a track draw the
+    path's yaw themselves: there the prior only slowed the solve (yaw-mark scene 2: 172 iterations
+    without it, 2,096 and no convergence with it)."""
+    from .evidence import TireMark
+
+    rec, ev = case.settings, case.evidence
+    marks_only = any(isinstance(t, TireMark) for t in ev.terms) and not ev.has_timed_positions
+    return (rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and not marks_only
+            and not sliding_at_start(case))
 
 
 def layout_key(case: Case) -> str:
