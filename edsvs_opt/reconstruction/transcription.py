@@ -409,8 +409,8 @@ def steady_start_applies(case: Case) -> bool:
     rate there, which the prior would make a cliff at zero yaw rate), and the start's yaw either seen
     by a track (whose first frames' noise a transient would follow) or not seen at all (EDR speeds, a
     point of impact: a transient's drag would follow their noise). Marks without a track draw the
-    path's yaw themselves: there the prior only slowed the solve (yaw-mark scene 2: 172 iterations
-    without it, 2,096 and no convergence with it)."""
+    path's yaw themselves: there the prior only slowed the solve (yaw-mark scene 2 did not converge in
+    2,096 iterations with it, and converges without it)."""
     from .evidence import TireMark
 
     rec, ev = case.settings, case.evidence
