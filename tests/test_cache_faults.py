@@ -203,7 +203,10 @@ def test_an_interrupted_build_kills_its_compiler(cache, tmp_path, monkeypatch):
 
     hang = tmp_path / "hanging-cc"
     pid_file = tmp_path / "pid"
-    hang.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 60\n")
+    # answers the processor query (build.target_flags) at once; the compile itself hangs
+    finished = tmp_path / "finished"
+    hang.write_text(f'#!/bin/sh\ncase "$*" in *--help=target*) exit 0;; esac\necho $$ > {pid_file}\n'
+                    f'sleep 60\ntouch {finished}\n')
     hang.chmod(0o755)
     monkeypatch.setenv("CC", str(hang))
 
@@ -215,6 +218,7 @@ def test_an_interrupted_build_kills_its_compiler(cache, tmp_path, monkeypatch):
     threading.Thread(target=interrupt, daemon=True).start()
     with pytest.warns(UserWarning, match="compiling the model failed"):
         (f,), lib = compiled("fault_interrupt", ["twice"], _make)
+    assert not finished.exists()  # killed, not waited for
     assert lib is None and _works(f)
     pid = int(pid_file.read_text())
     with pytest.raises(ProcessLookupError):
