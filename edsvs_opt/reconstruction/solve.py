@@ -20,7 +20,7 @@ from .context import IX
 from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts, initial_guess, replay_driver
 from .diagnostics import channel_report, failure_messages
 from .result import Reconstruction
-from .transcription import Transcription, layout_key
+from .transcription import Transcription, layout_key, marks_only_scene
 from .unknowns import profiles
 from .uncertainty import covariance
 
@@ -265,12 +265,18 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
 
     A stage that fails after a converged one is solved again from that one's solution, after a
     stage at the geometric mean of the two widths (a shorter continuation step), at most
-    :data:`HOMOTOPY_REFINEMENTS` times per start."""
+    :data:`HOMOTOPY_REFINEMENTS` times per start.
+
+    The last stage approaches its solution on the projected Hessian (``reconstruction.approach``); at
+    a scene of marks alone (:func:`~.transcription.marks_only_scene`) every stage does, since there the
+    start is a simulated hypothesis whose slides and lock-ups leave the exact Hessian strongly
+    indefinite from the first iterate."""
     rec = case.settings
     lbg, ubg = tx.constraint_bounds()
     stages, w, lam_g, lam_x = [], None, None, None
     level = 5 if verbose else 0
     schedule, good, refined = list(schedule or rec.smoothing), None, 0
+    warm_projected = marks_only_scene(case)  # the warm-up stages, too, on the projected Hessian first
     k = 0
     while k < len(schedule):
         eps = schedule[k]
@@ -288,11 +294,8 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
                                   "ubg": ubg}
             if lam_g is not None:
                 kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
-            approach, polish = (_approach(tx, kw, level, stage_limit) if last and rec.approach == "projected"
-                                and tx.hess_projected is not None else (0, False))
-            solver = tx.solver(level, None if last else stage_limit, warm_start=not last, polish=polish)
-            sol = solver(**kw)
-            st = solver.stats()
+            projected = rec.approach == "projected" and tx.hess_projected is not None and (last or warm_projected)
+            sol, st, approach = _solve_stage(tx, kw, level, stage_limit, last, projected)
             w = np.asarray(sol["x"]).ravel() * scale
             lam_g, lam_x = sol["lam_g"], sol["lam_x"]
             g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
@@ -318,17 +321,29 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
     return stages, w, params, scale, lbw, ubw, lam_g, lam_x
 
 
-def _approach(tx: Transcription, kw: dict[str, Any], level: int, limit: int) -> tuple[int, bool]:
-    """The last stage's approach (``reconstruction.approach = 'projected'``): IPOPT on the projected
-    Hessian to the warm-start tolerances, from ``kw``'s start; where it converges, ``kw`` is moved to
-    its point and multipliers and the exact solve that follows is a polish. Returns its iterations and
-    whether it converged."""
-    pre = tx.solver(level, limit, warm_start=True, projected=True)
-    sol = pre(**kw)
-    ok = bool(pre.stats()["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
-    if ok:
-        kw |= {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
-    return int(pre.stats()["iter_count"]), ok
+def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, last: bool, projected: bool
+                 ) -> tuple[dict, dict, int]:
+    """One homotopy stage from ``kw``: its solution, IPOPT's stats and the iterations of a projected
+    approach that came before (counted apart from the stats').
+
+    With ``projected`` (``reconstruction.approach = 'projected'``), IPOPT first runs on the projected
+    Hessian to the warm-start tolerances. A warm-start stage that converges so is done; the last stage
+    is then polished on the exact Hessian from that point and its multipliers. Where the projected run
+    does not converge, the stage is solved on the exact Hessian from ``kw``'s own start."""
+    approach, polish = 0, False
+    if projected:
+        pre = tx.solver(level, limit, warm_start=True, projected=True)
+        sol = pre(**kw)
+        st = pre.stats()
+        ok = bool(st["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
+        if ok and not last:
+            return sol, st, 0
+        approach, polish = int(st["iter_count"]), ok
+        if ok:
+            kw = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
+    solver = tx.solver(level, None if last else limit, warm_start=not last, polish=polish)
+    sol = solver(**kw)
+    return sol, solver.stats(), approach
 
 
 def _assemble(case: Case, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,

@@ -411,12 +411,18 @@ def steady_start_applies(case: Case) -> bool:
     point of impact: a transient's drag would follow their noise). Marks without a track draw the
     path's yaw themselves: there the prior only slowed the solve (yaw-mark scene 2 did not converge in
     2,096 iterations with it, and converges without it)."""
+    rec = case.settings
+    return (rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns
+            and not marks_only_scene(case) and not sliding_at_start(case))
+
+
+def marks_only_scene(case: Case) -> bool:
+    """Whether the case is a scene of tire marks without timed positions (no track, no survey points
+    in time): nothing times the motion, and the start is a simulated hypothesis of it."""
     from .evidence import TireMark
 
-    rec, ev = case.settings, case.evidence
-    marks_only = any(isinstance(t, TireMark) for t in ev.terms) and not ev.has_timed_positions
-    return (rec.steady_start_radps2 is not None and "initial_yaw_rate" in rec.unknowns and not marks_only
-            and not sliding_at_start(case))
+    ev = case.evidence
+    return any(isinstance(t, TireMark) for t in ev.terms) and not ev.has_timed_positions
 
 
 def layout_key(case: Case) -> str:
