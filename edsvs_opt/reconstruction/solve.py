@@ -18,7 +18,7 @@ from ..simulate import simulate
 from .case import Case
 from .context import IX
 from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts, initial_guess, replay_driver
-from .diagnostics import channel_report, failure_messages
+from .diagnostics import channel_report, failure_messages, fit_rms_sigma
 from .result import Reconstruction
 from .transcription import Transcription, layout_key, marks_only_scene
 from .unknowns import profiles
@@ -243,7 +243,7 @@ def _fits(tx: Transcription, attempt: tuple) -> bool:
     if not stages[-1]["success"] or not np.all(np.isfinite(w)):
         return False
     r_ev = np.asarray(tx.f_res(w / scale, params)[0]).ravel()
-    return not r_ev.size or float(np.sqrt(np.mean(r_ev**2))) <= FIT_WARNING_SIGMA
+    return not r_ev.size or fit_rms_sigma(channel_report(tx.observations, r_ev)) <= FIT_WARNING_SIGMA
 
 
 def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
