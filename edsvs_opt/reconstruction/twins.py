@@ -164,11 +164,18 @@ def _track(rng: np.random.Generator, res: Any, vehicle: Vehicle, horizon: float,
     return Track(t, Channel(xs, sigma, "evidence.track.x"), Channel(ys, sigma, "evidence.track.y"), (px, 0.0))
 
 
+def _speed_readings(rng: np.random.Generator, res: Any, t: np.ndarray, noise_kmh: float = 1.0,
+                    resolution_kmh: float = 1.0) -> np.ndarray:
+    """A recorder's speed readings at ``t``, km/h: the truth's speed plus Gaussian noise, rounded to the
+    resolution."""
+    speed = np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH
+    return np.round((speed + rng.normal(0, noise_kmh, len(t))) / resolution_kmh) * resolution_kmh
+
+
 def _edr(rng: np.random.Generator, res: Any, horizon: float, rate_hz: float, noise_kmh: float = 1.0,
          resolution_kmh: float = 1.0) -> EdrRecord:
     t = np.arange(0.0, horizon + 1e-9, 1.0 / rate_hz)
-    speed = np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH
-    reading = np.round((speed + rng.normal(0, noise_kmh, len(t))) / resolution_kmh) * resolution_kmh
+    reading = _speed_readings(rng, res, t, noise_kmh, resolution_kmh)
     sigma = math.sqrt(noise_kmh**2 + resolution_kmh**2 / 12) * KMH
     return EdrRecord(t, Channel(reading * KMH, sigma, "evidence.edr.speed"))
 
@@ -180,7 +187,7 @@ def _record(rng: np.random.Generator, res: Any, veh: Vehicle, horizon: float, ra
     noise, whole km/h) and the brake switch; with ``full`` also yaw rate, accelerations and
     steering-wheel angle."""
     t = np.maximum(horizon - np.arange(0.0, horizon + 1e-9, 1.0 / rate_hz)[::-1], 0.0)
-    speed = np.round(np.hypot(_sample(res, t, "u_mps"), _sample(res, t, "v_mps")) / KMH + rng.normal(0.0, 1.0, len(t)))
+    speed = _speed_readings(rng, res, t)
     kw: dict[str, Any] = {"speed": Channel(speed * KMH, KMH, "evidence.edr.speed", resolution=KMH),
                           "service_brake": (np.interp(t, res.time_s, res.input("brake_lf")) > 0).astype(float)}
     if full:
