@@ -3,6 +3,7 @@ Hessian projected onto the PSD cone, by hand and on a built transcription; the s
 the approach reaching the exact solve's solution."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -98,3 +99,16 @@ def test_the_projected_approach_reaches_the_exact_solve_s_solution():
     assert recs["projected"].initial_speed_mps == pytest.approx(recs["exact"].initial_speed_mps, abs=1e-4)
     lo, hi = recs["exact"].initial_speed_ci95_mps
     assert recs["projected"].initial_speed_ci95_mps == pytest.approx((lo, hi), abs=1e-3)
+
+
+def test_only_a_scene_of_marks_alone_warms_up_on_the_projected_hessian():
+    from edsvs_opt.reconstruction.transcription import marks_only_scene
+    from edsvs_opt.reconstruction.twins import make_case
+
+    assert marks_only_scene(make_case("yaw_marks", 1).case)
+    assert marks_only_scene(make_case("skid_marks", 2).case)  # EDR speeds time it, but no position does
+    assert not marks_only_scene(make_case("spin_to_rest", 3).case)  # survey points in time, no marks
+    assert not marks_only_scene(make_case("edr_record", 6).case)
+    folder = Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
+    assert not marks_only_scene(edsvs_opt.load_case(folder / "skid_onset.toml"))  # marks and a camera track
+    assert marks_only_scene(edsvs_opt.load_case(folder / "skid_to_rest.toml"))
