@@ -85,6 +85,19 @@ def test_the_process_keeps_a_bounded_number_of_built_layouts(truth, monkeypatch)
     assert solve_mod.transcription(a, compile=False) is not ta
 
 
+def test_the_kept_layouts_are_bounded_by_the_memory_their_builds_took(truth, monkeypatch):
+    from edsvs_opt.reconstruction import solve as solve_mod
+
+    monkeypatch.setattr(solve_mod, "_CACHE", type(solve_mod._CACHE)())
+    monkeypatch.setattr(solve_mod, "TRANSCRIPTION_MEMORY_BYTES", 4e9)
+    resident = iter(range(0, 100 * 10**9, 3 * 10**9))  # each build adds 3 GB: two exceed the budget
+    monkeypatch.setattr(solve_mod, "_resident_bytes", lambda: next(resident))
+    ta = solve_mod.transcription(_problem(truth, intervals=20), compile=False)
+    assert ta.memory_bytes == 3 * 10**9 and list(solve_mod._CACHE.values()) == [ta]  # the newest stays
+    tb = solve_mod.transcription(_problem(truth, intervals=21), compile=False)
+    assert list(solve_mod._CACHE.values()) == [tb]
+
+
 def test_shooting_states_equal_a_replay_of_the_same_model(noise_free):
     rec = noise_free
     tx = rec.transcription

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import OrderedDict
 from dataclasses import replace
@@ -27,8 +28,13 @@ from .uncertainty import covariance
 _CACHE: OrderedDict[tuple[str, bool], Transcription] = OrderedDict()
 TRANSCRIPTIONS_KEPT = 8
 """Built NLPs kept in the process, the least recently used dropped first: one holds its CasADi graphs
-and solvers (up to a gigabyte for a scene with marks), so a loop over many layouts would otherwise
-grow until the machine runs out of memory (the compiled libraries stay cached on disk)."""
+and solvers, so a loop over many layouts would otherwise grow until the machine runs out of memory
+(the compiled libraries stay cached on disk)."""
+TRANSCRIPTION_MEMORY_BYTES = 4e9
+"""Memory the kept NLPs may hold together (each measured as the process's resident-memory growth
+while it was built), the least recently used dropped first; the newest is always kept. A large scene's
+NLP holds about 5 GB (yaw-mark twin 10: seven marks, 286 survey points, 117 intervals); a loop over
+such scenes kept eight of them and ran out of memory at 16.5 GB."""
 WINDOW_MOVES = 2
 """Times a solve is repeated with its search windows (a mark's path times) moved to where the last
 solution put them, when it ended at a window's edge."""
@@ -44,10 +50,22 @@ def transcription(case: Case, compile: bool = True) -> Transcription:
     if key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
+    before = _resident_bytes()
     _CACHE[key] = tx = Transcription(case, compile)
-    while len(_CACHE) > TRANSCRIPTIONS_KEPT:
+    tx.memory_bytes = max(0, _resident_bytes() - before)
+    while len(_CACHE) > 1 and (len(_CACHE) > TRANSCRIPTIONS_KEPT or
+                               sum(t.memory_bytes for t in _CACHE.values()) > TRANSCRIPTION_MEMORY_BYTES):
         _CACHE.popitem(last=False)
     return tx
+
+
+def _resident_bytes() -> int:
+    """The process's resident memory (Linux ``/proc/self/statm``), 0 where it cannot be read."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def _check(case: Case) -> None:

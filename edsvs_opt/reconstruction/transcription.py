@@ -65,6 +65,7 @@ class Transcription:
     build_time_s: float = 0.0
     profiles: tuple[Profile, ...] = ()
     observations: list[Observation] = field(default_factory=list)
+    memory_bytes: int = 0  # resident memory its build added (set by the in-process cache)
 
     def __post_init__(self) -> None:
         t0 = time.perf_counter()
