@@ -32,9 +32,9 @@ and solvers, so a loop over many layouts would otherwise grow until the machine 
 (the compiled libraries stay cached on disk)."""
 TRANSCRIPTION_MEMORY_BYTES = 4e9
 """Memory the kept NLPs may hold together (each measured as the process's resident-memory growth
-while it was built), the least recently used dropped first; the newest is always kept. A large scene's
-NLP holds about 5 GB (yaw-mark twin 10: seven marks, 286 survey points, 117 intervals); a loop over
-such scenes kept eight of them and ran out of memory at 16.5 GB."""
+while it was built), the least recently used dropped first; the newest is always kept. A large
+scene's build takes about 5 GB (yaw-mark twin 10: seven marks, 286 survey points, 117 intervals), so
+the count alone would let a loop over scenes outgrow the machine."""
 WINDOW_MOVES = 2
 """Times a solve is repeated with its search windows (a mark's path times) moved to where the last
 solution put them, when it ended at a window's edge."""
