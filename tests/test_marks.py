@@ -142,10 +142,15 @@ def _twin_reconstructed(name):
     return truth, rec
 
 
-def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
+@pytest.fixture(scope="module")
+def skid_twin():
+    return _twin_reconstructed("skid_to_rest")
+
+
+def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth(skid_twin):
     """No video, no EDR: two surveyed skid marks (one of unknown wheel) and the rest pose. The truth's
     initial speed lies in the 95 % interval; the unknown mark is given to the right rear wheel."""
-    truth, rec = _twin_reconstructed("skid_to_rest")
+    truth, rec = skid_twin
     v, (lo, hi) = truth["initial_speed"]["mps"], rec.initial_speed_ci95_mps
     marks = {t.label: t.chosen_wheel for t in rec.case.evidence.terms if isinstance(t, TireMark)}
     assert marks == {"mark_1": "lf", "mark_2": "rr"}
@@ -167,6 +172,39 @@ def test_skid_twin_reconstructed_from_marks_and_rest_covers_the_truth():
         assert a < m["speed_at_start_mps"] < b and a <= v <= b
         assert m["speed_at_start_mps"] == pytest.approx(rec.initial_speed_mps, abs=0.05)
         assert b - a < 0.5 * (hi - lo)
+
+
+def test_the_lifted_mark_ends_keep_the_hessian_sparse_and_exact(skid_twin):
+    """The marks' ends integrate a flag over the whole mark: lifted (a variable per residual, held to
+    its prediction by an equality) their Jacobian rows stay rows of the constraints. The objective's
+    residuals then read a few decisions each, and the NLP's exact Hessian of the Lagrangian times a
+    direction equals the central difference of its gradient ``J^T r + G^T lam`` (AD's first
+    derivatives), at the solution with random multipliers."""
+    _, rec = skid_twin
+    tx = rec.transcription
+    assert tx.n_lift == 6 and tx.n_eq == tx.n_gap + tx.n_init + 6
+    ws, p = rec.w / rec.scale, rec.params
+    J, G, g = (np.asarray(ca.DM(v)) for v in tx.f_jac(ws, p))
+    assert np.count_nonzero(J, axis=1).max() < 0.1 * tx.n_w  # no row reads the whole horizon
+    # the lifted variables equal their predictions at the solution
+    pred = np.asarray(tx.f_res(ws, p)[0]).ravel()[tx.lift_rows]
+    assert np.allclose(ws[tx.lift_index], pred, atol=1e-6)
+    rng = np.random.default_rng(3)
+    lifted = np.zeros(g.size)  # multipliers on the lifted equalities alone: their curvature by itself
+    lifted[tx.n_gap + tx.n_init:tx.n_eq] = rng.normal(size=tx.n_lift)
+    for lam_f, lam in ((1.0, rng.normal(size=g.size)), (0.0, lifted)):
+        def grad(x):
+            J, G, _ = tx.f_jac(x, p)
+            return np.asarray(lam_f * ca.mtimes(J.T, tx.f_res(x, p)[2]) + ca.mtimes(G.T, ca.DM(lam))).ravel()
+
+        H = ca.DM(tx.opts["hess_lag"](ws, p, lam_f, lam))
+        H = np.asarray(H + ca.triu(H, False).T)
+        for _ in range(3):
+            d = rng.normal(size=ws.size)
+            h = 1e-6
+            fd = (grad(ws + h * d) - grad(ws - h * d)) / (2 * h)
+            assert np.linalg.norm(fd) > 0
+            assert np.linalg.norm(H @ d - fd) <= 1e-4 * np.linalg.norm(fd)
 
 
 def _flagged_run(speed=20.0, T=2.0, on_from=0.5, on_until=1.5):

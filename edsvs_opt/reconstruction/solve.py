@@ -100,12 +100,16 @@ def _vectors(tx: Transcription, case: Case, eps: float, guess: dict[str, np.ndar
                          _decision_starts(tx, case, guess)])
     lbw, ubw = decision_bounds(tx, case)
     w0 = np.clip(w0, lbw, ubw)
-    return scale, parameter_vector(tx, case, eps, scale), lbw, ubw, w0
+    params = parameter_vector(tx, case, eps, scale)
+    if tx.n_lift:  # the lifted residuals start at their predictions
+        w0[tx.lift_index] = np.asarray(tx.f_res(w0 / scale, params)[0]).ravel()[tx.lift_rows]
+    return scale, params, lbw, ubw, w0
 
 
 def _decision_starts(tx: Transcription, case: Case, guess: dict[str, np.ndarray]) -> list[float]:
+    """The terms' decisions' starts (the lifted residuals' are set from the start's predictions)."""
     starts = case.evidence.decision_starts(case.settings, guess_context(case, guess, tx.node_times))
-    return [starts[d.name] for d in tx.decisions]
+    return [starts[d.name] for d in tx.decisions[:len(tx.decisions) - tx.n_lift]] + [0.0] * tx.n_lift
 
 
 def decision_bounds(tx: Transcription, case: Case) -> tuple[np.ndarray, np.ndarray]:

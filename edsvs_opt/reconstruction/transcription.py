@@ -32,7 +32,7 @@ from ..model import ModelStructure
 from ..simulate import ROLL_PITCH_LIMIT_RAD
 from .case import Case
 from .context import IX, NodeContext
-from .evidence import Observation, wrap
+from .evidence import Decision, Observation, wrap
 from .hessian import ProjectedHessian
 from .interval import IntervalLayout, compiled_interval
 from .unknowns import INITIAL, Profile, control_map, profiles, theta_fields
@@ -74,7 +74,12 @@ class Transcription:
         self.linear = rec.controls == "linear"
         self.profiles = profiles(pr)
         self.theta = theta_fields(pr)
-        self.decisions = tuple(pr.evidence.decisions(rec))
+        self.observations = pr.evidence.observations(rec)
+        # the lifted residuals (Observation.lifted) are decisions of their own, after the terms'
+        lifted = [f"{ob.name}[{i}]" for ob in self.observations if ob.lifted for i in range(ob.n)]
+        self.decisions = tuple(pr.evidence.decisions(rec)) + tuple(
+            Decision(name, -math.inf, math.inf, 0.0, kind="residual", scale=1.0, reported=False) for name in lifted)
+        self.n_lift = len(lifted)
         self.structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True,
                                                load_iterations=rec.load_iterations, corrector_iterations=1)
         nc = len(self.profiles)
@@ -99,6 +104,17 @@ class Transcription:
     @property
     def n_w(self) -> int:
         return self.n_x + self.n_c + len(self.theta) + len(self.decisions)
+
+    @property
+    def n_eq(self) -> int:
+        """The equality constraints, first in ``g``: the shooting gaps, the initial conditions and the
+        lifted residuals' (``r = prediction``)."""
+        return self.n_gap + self.n_init + self.n_lift
+
+    @property
+    def lift_index(self) -> np.ndarray:
+        """Where the lifted residuals' variables are in ``w`` (the last decisions)."""
+        return np.arange(self.n_w - self.n_lift, self.n_w)
 
     def split(self, w: Any) -> tuple[Any, Any, Any, Any]:
         """Unscaled ``X (NX x N+1)``, ``C (nc x nodes)``, ``theta`` and the decisions ``D`` from an
@@ -146,20 +162,26 @@ class Transcription:
         for j in range(nc):
             if A[isteer, j]:
                 steer = steer + A[isteer, j] * C[j, :]
-        zf, Zf, flags = self._flag_symbols(X, c0, c1, th_rep, ublocks, pfix, h)
+        zf, Zf, flags = self._flag_symbols(Z_sub, h)
         ctx = NodeContext(X, self.node_times, {d.name: D[k] for k, d in enumerate(self.decisions)}, steer,
                           pr.vehicle.steer_ratio, flags, h / M)
-        res, obs_parts, flagged = [], [], []
-        self.observations = pr.evidence.observations(rec)
+        res, obs_parts, rows = [], [], []
         predicted = {}
         for term in pr.evidence.terms:
             predicted |= term.predict(ctx)
+        s_lift, k_lift = D[D.numel() - self.n_lift:], 0
         for ob in self.observations:
             o, sg = ca.MX.sym(f"obs_{ob.name}", ob.n), ca.MX.sym(f"sig_{ob.name}", ob.n)
             d = predicted[ob.name] - o
             res.append((wrap(ca, d) if ob.angle else d) / sg)
             obs_parts.extend([o, sg])
-            flagged.append(zf.numel() > 0 and ca.depends_on(predicted[ob.name], zf))
+            if ob.lifted:  # the objective sees the residuals' own variables
+                rows.append(s_lift[k_lift:k_lift + ob.n])
+                k_lift += ob.n
+            elif zf.numel() and ca.depends_on(predicted[ob.name], zf):
+                raise RuntimeError(f"{ob.name} reads the mark flags and is not lifted (Observation.lifted)")
+            else:
+                rows.append(res[-1])
         # input-rate prior (rate_prior_rows): one row per interval and profile
         reg = []
         for j, prof in enumerate(self.profiles):
@@ -170,17 +192,15 @@ class Transcription:
             ir = IX["r_radps"]
             reg.append((X[ir, 1] - X[ir, 0]) / (h * rec.steady_start_radps2))
         r_reg = ca.vertcat(*reg) if reg else ca.MX(0, 1)
-        r_ev_z = ca.vertcat(*res)  # of the mark flags' symbols zf (where marks read flags)
-        self.n_evidence = r_ev_z.numel()
-        r = ca.vertcat(r_ev_z, r_reg)
-        # the residuals that read flags (a mark's ends), of the flags' symbols zf; the objective has them
-        # of the intervals' own flags Zf
-        r_plain = ca.vertcat(*[e for e, fl in zip(res, flagged) if not fl], r_reg)
-        r_flag_z = ca.vertcat(*[e for e, fl in zip(res, flagged) if fl]) if any(flagged) else ca.MX(0, 1)
-        if zf.numel():
-            free = self._free_symbols(r, (ws, zf))
-            r = ca.Function("r_of_z", [ws, zf, *free], [r])(ws, Zf, *free)
-        r_ev = r[:self.n_evidence]
+        r_pred = ca.vertcat(*res)  # the predictions' residuals, of the mark flags' symbols zf
+        self.n_evidence = r_pred.numel()
+        self.lift_rows = np.concatenate([np.arange(o.n) + sum(p.n for p in self.observations[:i])
+                                         for i, o in enumerate(self.observations) if o.lifted] or [np.zeros(0, int)])
+        # the NLP's residuals: the lifted rows' variables, the rest of the predictions, the priors
+        r = ca.vertcat(*rows, r_reg)
+        r_lift_z = r_pred[self.lift_rows.tolist()] if self.n_lift else ca.MX(0, 1)
+        g_lift = s_lift - self._of_flags(r_lift_z, ws, zf, Zf, expand=True)
+        r_pred = self._of_flags(r_pred, ws, zf, Zf)
 
         # initial-state conditions (states not named as unknowns stay at the problem's values)
         x0 = X[:, 0]
@@ -213,7 +233,7 @@ class Transcription:
         self.slip_bounds = rec.bounds.get("initial_sideslip") if "initial_sideslip" in rec.unknowns else None
         g_slip = ca.atan2(v0, u0) if self.slip_bounds is not None else ca.MX(0, 1)
         self.n_gap, self.n_init, self.n_path = gaps.numel(), g_init.numel(), g_path.numel()
-        g = ca.vertcat(ca.vec(gaps), g_init, g_path, g_slip)
+        g = ca.vertcat(ca.vec(gaps), g_init, g_lift, g_path, g_slip)
 
         self.obs_syms = obs_parts
         params = ca.vertcat(scale, pfix, ca.vec(ufix), init, *obs_parts)
@@ -225,23 +245,22 @@ class Transcription:
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         self.hess_projected: ProjectedHessian | None = None
         if rec.hessian == "exact":
-            # the objective and the small constraints by CasADi's AD, the intervals by hess_phi
-            k_init = self.n_gap
-            k_slip = self.n_gap + self.n_init + self.n_path
-            f_plain = 0.5 * ca.sumsqr(r_plain) if r_flag_z.numel() else f
-            L_rest = lam_f * f_plain + ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + \
-                ca.dot(lam_g[k_slip:], g_slip)
-            H_rest = ca.hessian(L_rest, ws)[0]
-            if r_flag_z.numel():
-                H_flag, dL_dz = self._flag_hessian(r_flag_z, ws, zf, Zf)
-                H_rest = H_rest + lam_f * H_flag
+            # the objective in scalar code, the small constraints by CasADi's AD, the lifted residuals'
+            # equalities through the flags, the intervals by hess_phi
+            k_init, k_lift = self.n_gap, self.n_gap + self.n_init
+            k_path = k_lift + self.n_lift
+            k_slip = k_path + self.n_path
+            L_small = ca.dot(lam_g[k_init:k_init + self.n_init], g_init) + ca.dot(lam_g[k_slip:], g_slip)
+            H_rest = ca.hessian(L_small, ws)[0] + lam_f * self._sum_of_squares_hessian(r, ws)
+            if self.n_lift:  # g_lift = s - r_lift(w): its curvature, weighted by -lam
+                H_lift, dL_dz = self._lift_hessian(r_lift_z, ws, zf, Zf, -lam_g[k_lift:k_path])
+                H_rest = H_rest + H_lift
             lam_end = ca.reshape(lam_g[:self.n_gap], NX, N) / sx[:, 1:]
-            k_path = self.n_gap + self.n_init
             mu = [ca.reshape(lam_g[k_path:k_path + 4 * N * M], 4, N * M) / weight]
             mu.append(ca.reshape(lam_g[k_path + 4 * N * M:k_path + 6 * N * M], 2, N * M) if self.sloped
                       else ca.MX(2, N * M))
-            if r_flag_z.numel():  # the flags' own curvature: their weights on the sub-step grid
-                mu.append(lam_f * ca.mtimes(dL_dz, self._flag_grid))
+            if zf.numel():  # the flags' own curvature: their weights on the sub-step grid
+                mu.append(ca.mtimes(dL_dz, self._flag_grid))
             blocks = self.hess_phi.map(N, "thread", THREADS)(X[:, :N], c0, c1, th_rep, ublocks, pfix, h, lam_end,
                                                              ca.vertcat(*mu))
             nd = NX + 2 * nc + len(self.theta)
@@ -273,8 +292,9 @@ class Transcription:
                                "acceptable_constr_viol_tol": 1e-8, "acceptable_obj_change_tol": 1e-8}}
         self.nlp = nlp
         self.solvers: dict[int, Any] = {}
-        # evaluation helpers (unscaled pieces at a solution)
-        self.f_res = ca.Function("residuals", [ws, params], [r_ev, r_reg, r])
+        # evaluation helpers (unscaled pieces at a solution): the predictions' residuals (for reports),
+        # the priors' and the NLP's own
+        self.f_res = ca.Function("residuals", [ws, params], [r_pred, r_reg, r])
         # quantities the terms report with intervals (the speed at impact...), and their gradients
         derived = {}
         for term in pr.evidence.terms:
@@ -285,50 +305,68 @@ class Transcription:
         self.f_jac = ca.Function("residual_jacobian", [ws, params], [J, ca.jacobian(g, ws), g])
         self.f_traj = ca.Function("trajectory", [ws, params], [S, gaps, Z_sub])
 
-    def _flag_hessian(self, r_z: Any, ws: Any, zf: Any, Zf: Any) -> tuple[Any, Any]:
-        """For ``phi(ws, z) = 0.5 ||r(ws, z)||^2`` at ``z = Zf(ws)``: its Hessian in ``ws`` through ``z`` to
-        first order, ``T^T H T`` with ``H`` the Hessian in ``(ws, z)`` and ``T = [I; dZf/dws]`` (from the
-        interval Jacobians), and ``d phi / d z``, the weights of the flags' own curvature that the
-        interval Hessians add (as a path output's multiplier)."""
-        free = self._free_symbols(r_z, (ws, zf))
-        # in scalar code (the residuals expanded), and as J^T J + sum_i r_i d^2 r_i: a residual reads
-        # hundreds of scalars, so the Hessian of the sum of squares itself is dense and slow to build
-        f_r = ca.Function("flag_residuals", [ws, zf, *free], [r_z]).expand()
+    def _sum_of_squares_hessian(self, r: Any, ws: Any) -> Any:
+        """The Hessian in ``ws`` of ``0.5 ||r(ws)||^2``, ``J^T J + sum_i r_i d^2 r_i``, in scalar code
+        (the residuals expanded: each reads a few nodes, and CasADi's matrix-level Hessian of the
+        sum ran six times slower on a scene of marks)."""
+        free = self._free_symbols(r, (ws,))
+        f_r = ca.Function("nlp_residuals", [ws, *free], [r]).expand()
         sym = f_r.sx_in()
-        r, v = f_r(*sym), ca.vertcat(sym[0], ca.vec(sym[1]))
-        lam = ca.SX.sym("lam", r.numel())  # the residuals' values
-        J = ca.jacobian(r, v)
-        parts = ca.Function("flag_hessian", [*sym, lam], [J, ca.hessian(ca.dot(lam, r), v)[0],
-                                                         ca.mtimes(ca.jacobian(r, sym[1]).T, r)])
-        J, Hc, dz = parts(ws, Zf, *free, f_r(ws, Zf, *free))
+        rs, lam = f_r(*sym), ca.SX.sym("lam", r.numel())  # lam: the residuals' values
+        J = ca.jacobian(rs, sym[0])
+        H = ca.Function("sum_of_squares_hessian", [*sym, lam], [ca.mtimes(J.T, J) + ca.hessian(ca.dot(lam, rs), sym[0])[0]])
+        return H(ws, *free, f_r(ws, *free))
+
+    def _lift_hessian(self, r_z: Any, ws: Any, zf: Any, Zf: Any, weights: Any) -> tuple[Any, Any]:
+        """For ``phi(ws, z) = weights^T r(ws, z)`` at ``z = Zf(ws)``: its Hessian in ``ws`` through ``z``
+        to first order, ``T^T H T`` with ``H`` the Hessian in ``(ws, z)`` and ``T = [I; dZf/dws]`` (from
+        the interval Jacobians), and ``d phi / d z``, the weights of the flags' own curvature that the
+        interval Hessians add (as a path output's multiplier). In scalar code: a residual reads
+        hundreds of scalars."""
+        z = [zf] if zf.numel() else []
+        free = self._free_symbols(r_z, (ws, *z))
+        f_r = ca.Function("lifted_residuals", [ws, *z, *free], [r_z]).expand()
+        sym = f_r.sx_in()
+        r, lam = f_r(*sym), ca.SX.sym("lam", r_z.numel())
+        v = ca.vertcat(sym[0], *[ca.vec(x) for x in sym[1:1 + len(z)]])
+        dz = ca.mtimes(ca.jacobian(r, sym[1]).T, lam) if z else ca.SX(0, 0)
+        parts = ca.Function("lift_hessian", [*sym, lam], [ca.hessian(ca.dot(lam, r), v)[0], dz])
+        Hc, dz = parts(ws, *([Zf] if z else []), *free, weights)
+        if not z:
+            return Hc, ca.MX(0, 0)
         T = ca.vertcat(ca.MX(ca.DM.eye(self.n_w)), ca.jacobian(ca.vec(Zf), ws))
-        JT = ca.mtimes(J, T)
-        return ca.mtimes(JT.T, JT) + ca.mtimes([T.T, Hc, T]), ca.reshape(dz, zf.size1(), zf.size2())
+        return ca.mtimes([T.T, Hc, T]), ca.reshape(dz, zf.size1(), zf.size2())
+
+    def _of_flags(self, expr: Any, ws: Any, zf: Any, Zf: Any, expand: bool = False) -> Any:
+        """``expr`` of the flags' symbols ``zf`` with the intervals' own flags ``Zf`` in their place (in
+        scalar code with ``expand``: the lifted residuals' constraint Jacobian is evaluated every
+        iteration)."""
+        if not zf.numel() or not expr.numel():
+            return expr
+        free = self._free_symbols(expr, (ws, zf))
+        f = ca.Function("of_flags", [ws, zf, *free], [expr])
+        return (f.expand() if expand else f)(ws, Zf, *free)
 
     @staticmethod
     def _free_symbols(expr: Any, but: tuple[Any, ...]) -> list[Any]:
         """The symbols ``expr`` depends on other than ``but``'s."""
         return [v for v in ca.symvar(expr) if not any(ca.is_equal(v, b) for b in but)]
 
-    def _flag_symbols(self, X: Any, c0: Any, c1: Any, th_rep: Any, ublocks: Any, pfix: Any,
-                      h: float) -> tuple[Any, Any, dict[str, tuple[Any, list[int]]]]:
+    def _flag_symbols(self, Z_sub: Any, h: float) -> tuple[Any, Any, dict[str, tuple[Any, list[int]]]]:
         """The mark flags the terms read (:meth:`~.evidence.Term.flag_spans`): symbols ``zf`` (wheels x
-        sub-steps of the intervals the spans touch), their values ``Zf`` from the interval Function on
-        those intervals alone (so that only they enter the flags' derivatives), and by wheel its row of
-        ``zf`` and the sub-step numbers of its columns."""
+        sub-steps of the intervals the spans touch), their values ``Zf`` (the intervals' path outputs
+        ``Z_sub`` there), and by wheel its row of ``zf`` and the sub-step numbers of its columns."""
         N, M = self.N, self.M
         if not self.mark_wheels:
             return ca.MX(0, 0), ca.MX(0, 0), {}
         sel = sorted({k for _, t0, t1 in self.flag_spans
                       for k in range(max(0, int(t0 / h + 1e-9) - 1), min(N, int(math.ceil(t1 / h - 1e-9)) + 1))})
-        _, _, Z = self.phi.map(len(sel))(X[:, sel], c0[:, sel], c1[:, sel], th_rep[:, :len(sel)],
-                                         ca.horzcat(*[ublocks[:, k * (M + 1):(k + 1) * (M + 1)] for k in sel]), pfix, h)
+        cols = [k * M + j for k in sel for j in range(M)]
         n_path = self.phi.size1_out(2) - len(self.mark_wheels)
         zf = ca.MX.sym("zf", len(self.mark_wheels), len(sel) * M)
-        cols = [k * M + j for k in sel for j in range(M)]
         flags = {w: (zf[a, :], cols) for a, w in enumerate(self.mark_wheels)}
         self._flag_grid = ca.DM(ca.Sparsity.triplet(len(cols), N * M, list(range(len(cols))), cols), 1.0)
-        return zf, Z[n_path:, :], flags
+        return zf, Z_sub[n_path:, cols], flags
 
     def _decision_selection(self, nd: int) -> ca.DM:
         """Sparse 0/1 matrix (N nd x n_w): row ``k nd + a`` picks entry ``a`` of interval k's decision
@@ -368,7 +406,7 @@ class Transcription:
         return self.solvers[key]
 
     def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        n_eq = self.n_gap + self.n_init
+        n_eq = self.n_eq
         lo = [np.zeros(n_eq), np.zeros(4 * self.N * self.M)]
         hi = [np.zeros(n_eq), np.full(4 * self.N * self.M, np.inf)]
         if self.sloped:

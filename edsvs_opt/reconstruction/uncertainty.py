@@ -82,7 +82,7 @@ def kkt(tx, ws: np.ndarray, params: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
     RuntimeError when the KKT matrix is singular."""
     J, G, g = tx.f_jac(ws, params)
     J, G, g = ca.DM(J), ca.DM(G), np.asarray(g).ravel()
-    n_eq = tx.n_gap + tx.n_init
+    n_eq = tx.n_eq
 
     # equalities, plus the inequality constraints and variable bounds that are active: held fixed
     lbg, ubg = tx.constraint_bounds()

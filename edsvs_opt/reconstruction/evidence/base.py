@@ -104,7 +104,11 @@ class Observation:
 
     ``times`` are on the model's clock (an EDR's at its nominal offset), for reports; a ``condition``
     is not a measurement but part of what the evidence means (a rest position means speed 0 there):
-    it is fitted, and left out of the hypotheses' misfit and the observation count.
+    it is fitted, and left out of the hypotheses' misfit and the observation count. A ``lifted``
+    channel's prediction reads the motion over a long span (a mark's ends integrate its flag over
+    the whole mark): the NLP carries each of its residuals as a variable of its own, held to the
+    prediction by an equality, so that a residual's Jacobian row stays one row of the constraints
+    and does not fill the Hessian with its outer product.
     """
 
     name: str
@@ -114,6 +118,7 @@ class Observation:
     unit: str
     angle: bool = False
     condition: bool = False
+    lifted: bool = False
 
     @property
     def n(self) -> int:

@@ -244,7 +244,7 @@ class TireMark(Term):
         out = [Observation(f"{self.label}_x", t, self.x_m, s, "m"), Observation(f"{self.label}_y", t, self.y_m, s, "m")]
         if self.ends:
             out.append(Observation(f"{self.label}_ends", np.full(3, np.nan), np.zeros(3), np.full(3, self.sigma_ends_m),
-                                   "m"))
+                                   "m", lifted=True))
         return out
 
     def _ends_windows(self, horizon_s: float) -> tuple[tuple[float, float], tuple[float, float]]:
