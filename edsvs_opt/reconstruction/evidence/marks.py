@@ -73,8 +73,10 @@ def nearest_on_polyline(t: np.ndarray, x: np.ndarray, y: np.ndarray, px: np.ndar
     (continuous in the motion, unlike the vertex). The nearest vertex from ``|p|^2 - 2 p.v + |v|^2``
     about the points' centre (one matrix product)."""
     cx, cy = float(np.mean(px)), float(np.mean(py))
-    vx, vy, qx, qy = x - cx, y - cy, px - cx, py - cy
-    d2 = (vx * vx + vy * vy)[None, :] - 2.0 * (np.outer(qx, vx) + np.outer(qy, vy))
+    V = np.stack([x - cx, y - cy])
+    d2 = np.stack([px - cx, py - cy], axis=1) @ V
+    d2 *= -2.0
+    d2 += (V * V).sum(axis=0)
     k = np.argmin(d2, axis=1)
     best_t, best_d = t[k], np.hypot(x[k] - px, y[k] - py)
     for a in (np.maximum(k - 1, 0), np.minimum(k, len(t) - 2)):  # the segments either side of vertex k
