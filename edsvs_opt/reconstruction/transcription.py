@@ -7,10 +7,12 @@ any data of the same layout)::
           theta (unknown model parameters) | D (the evidence terms' free decisions: an EDR clock offset...) ]
 
 Constraints: shooting gaps ``Phi(X_k, C_k, C_k+1) - X_k+1 = 0`` (scaled by the state scale), the
-initial-state conditions for states not named as unknowns, and path constraints: every wheel load
->= 0 at every sub-step, and on a sloped road |roll|, |pitch| <= 15 deg. The objective is
-``0.5 * ||r||^2`` with ``r`` the evidence residuals in units of their sigma, the input-rate prior and
-the steady-start prior (``reconstruction.steady_start``).
+initial-state conditions for states not named as unknowns, the lifted residuals' ``s = r(w)`` (a
+residual that reads a long span, :attr:`~.evidence.Observation.lifted`, is a decision of its own),
+and path constraints: every wheel load >= 0 at every sub-step, and on a sloped road |roll|, |pitch|
+<= 15 deg. The objective is ``0.5 * ||r||^2`` with ``r`` the evidence residuals in units of their
+sigma (the lifted ones' variables in their place), the input-rate prior and the steady-start prior
+(``reconstruction.steady_start``).
 The residuals are the evidence terms' predictions (:mod:`.evidence`) on a :class:`~.context.NodeContext`
 of the node states: this module knows no kind of evidence by name.
 """
@@ -314,8 +316,8 @@ class Transcription:
         sym = f_r.sx_in()
         rs, lam = f_r(*sym), ca.SX.sym("lam", r.numel())  # lam: the residuals' values
         J = ca.jacobian(rs, sym[0])
-        H = ca.Function("sum_of_squares_hessian", [*sym, lam], [ca.mtimes(J.T, J) + ca.hessian(ca.dot(lam, rs), sym[0])[0]])
-        return H(ws, *free, f_r(ws, *free))
+        H = ca.mtimes(J.T, J) + ca.hessian(ca.dot(lam, rs), sym[0])[0]
+        return ca.Function("sum_of_squares_hessian", [*sym, lam], [H])(ws, *free, f_r(ws, *free))
 
     def _lift_hessian(self, r_z: Any, ws: Any, zf: Any, Zf: Any, weights: Any) -> tuple[Any, Any]:
         """For ``phi(ws, z) = weights^T r(ws, z)`` at ``z = Zf(ws)``: its Hessian in ``ws`` through ``z``
