@@ -13,6 +13,7 @@ import pytest
 import edsvs_opt
 from edsvs_opt.reconstruction import Case
 from edsvs_opt.reconstruction.evidence import Channel, Evidence, RestPosition, Track
+from edsvs_opt.errors import InputError
 from edsvs_opt.reconstruction.settings import ReconstructionSettings
 from edsvs_opt.integrator import outputs_function
 from edsvs_opt.layout import INPUTS, STATES
@@ -150,7 +151,7 @@ def test_a_converged_fit_far_from_its_evidence_sends_the_search_on_to_a_finer_ho
         return len(calls) > 1 and real(tx, attempt)
 
     monkeypatch.setattr(solve_mod, "_fits", fits)
-    rec = edsvs_opt.reconstruct(_problem(truth, noise=0.05, seed=3, smoothing=(0.05, 0.01)))
+    rec = edsvs_opt.reconstruct(_problem(truth, noise=0.05, seed=3, smoothing=(0.05, 0.01), homotopy="always"))
     assert rec.success and len(calls) == 2
     assert sorted(st["smoothing"] for st in rec.stages) == pytest.approx(sorted([0.05, 0.01, 0.05, 0.01,
                                                                                  math.sqrt(0.05 * 0.01)]))
@@ -187,7 +188,8 @@ def test_coverage_over_noisy_seeds_is_near_95_percent(truth):
 
 def test_stages_before_the_last_only_warm_start_it(truth):
     # the first stage is cut at 2 iterations (not converged), yet the last converges: a success
-    rec = edsvs_opt.reconstruct(_problem(truth, intervals=40, smoothing=(0.05, 0.01), stage_max_iterations=2))
+    rec = edsvs_opt.reconstruct(_problem(truth, intervals=40, smoothing=(0.05, 0.01), stage_max_iterations=2,
+                                         homotopy="always"))
     first, last = rec.stages
     assert first["iterations"] == 2 and not first["success"]
     assert last["success"] and rec.success, rec.messages
@@ -198,7 +200,7 @@ def test_a_warm_start_stage_stops_at_its_looser_tolerance(truth, monkeypatch):
     # the stage before the last stops at WARM_START_TOL: fewer iterations there, the same answer
     from edsvs_opt.reconstruction import solve as solve_mod
 
-    pr = _problem(truth, intervals=40, smoothing=(0.05, 0.01))
+    pr = _problem(truth, intervals=40, smoothing=(0.05, 0.01), homotopy="always")
     warm = edsvs_opt.reconstruct(pr)
     real = solve_mod.Transcription.solver
     monkeypatch.setattr(solve_mod.Transcription, "solver",
@@ -334,10 +336,51 @@ def _last_stage_fails(monkeypatch, times: int) -> None:
     monkeypatch.setattr(solve_mod.Transcription, "solver", solver)
 
 
+def _always_homotopy(case: Case) -> Case:
+    return replace(case, settings=replace(case.settings, homotopy="always"))
+
+
+def test_the_last_width_is_solved_directly_first_and_the_homotopy_is_the_fallback(monkeypatch):
+    """By default (``homotopy = 'auto'``) a case with a track is solved at the last width alone; where
+    that fails, the homotopy runs from the start: its stages follow the failed one. A scene of marks
+    alone runs the homotopy first; 'fallback' and 'always' say which, and windows moved after a
+    solve skip the finer homotopy."""
+    from edsvs_opt.reconstruction.solve import finer, schedules
+
+    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    sm = tuple(case.settings.smoothing)
+    assert case.settings.homotopy == "auto" and len(sm) == 2
+    assert schedules(case) == [sm[-1:], sm, finer(sm)]
+    assert schedules(case, moved=True) == [sm[-1:], sm]
+    assert schedules(_always_homotopy(case)) == [sm, finer(sm)]
+    scene = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "yaw_marks.toml")
+    assert schedules(scene) == [sm, finer(sm)]
+    assert schedules(replace(scene, settings=replace(scene.settings, homotopy="fallback")))[0] == sm[-1:]
+    one = replace(case, settings=replace(case.settings, smoothing=(0.01,)))
+    assert schedules(one) == [(0.01,)]
+
+    rec = edsvs_opt.reconstruct(case)
+    assert [st["smoothing"] for st in rec.stages] == [sm[-1]] and rec.success
+    _last_stage_fails(monkeypatch, 1)
+    rec = edsvs_opt.reconstruct(case)
+    assert [st["smoothing"] for st in rec.stages] == pytest.approx([sm[-1], *sm])
+    assert [st["success"] for st in rec.stages] == [False, True, True] and rec.success
+
+
+def test_an_unknown_homotopy_names_the_choices_and_a_problem_file_sets_one(tmp_path):
+    from test_evidence_loader import changed, load
+
+    with pytest.raises(InputError) as e:
+        ReconstructionSettings(unknowns=("initial_speed",), horizon_s=2.0, homotopy="sometimes")
+    assert e.value.field == "reconstruction.homotopy"
+    assert all(f"'{k}'" in str(e.value) for k in ("sometimes", "auto", "fallback", "always"))
+    assert load(tmp_path, changed("reconstruction.homotopy", "always")).settings.homotopy == "always"
+
+
 def test_a_stage_that_fails_after_a_converged_one_is_solved_again_after_a_shorter_step(monkeypatch):
     """The continuation's step is refined: when the last stage fails after the first converged, the
     geometric-mean width is solved from the converged solution, then the last stage again."""
-    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    case = _always_homotopy(edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml"))
     _last_stage_fails(monkeypatch, 1)
     rec = edsvs_opt.reconstruct(case)
     eps = [st["smoothing"] for st in rec.stages]
@@ -353,7 +396,7 @@ def test_where_no_start_converges_every_start_is_solved_again_on_a_finer_homotop
 
     assert finer((0.05, 0.01)) == pytest.approx((0.05, math.sqrt(0.05 * 0.01), 0.01))
     assert finer((0.1,)) == (0.1,)
-    case = edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml")
+    case = _always_homotopy(edsvs_opt.load_case(ROOT / "problems" / "reconstruction" / "lane_change_video.toml"))
     sm = case.settings.smoothing
     assert len(sm) == 2
     _last_stage_fails(monkeypatch, 2)  # the settings' homotopy fails, refined or not

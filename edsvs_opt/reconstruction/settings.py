@@ -41,6 +41,12 @@ APPROACHES = ("projected", "exact")
 Hessian with each shooting interval's block projected onto the positive semidefinite cone, then on
 the exact Hessian to the tolerance; or on the exact Hessian throughout."""
 
+HOMOTOPIES = ("auto", "fallback", "always")
+"""When the homotopy over the smoothing widths runs (``reconstruction.homotopy``): 'fallback' solves
+directly at the last width first and runs the homotopy only where no start converges to a fit;
+'always' runs it from the start; 'auto' is 'always' at a scene of marks alone (no track, no survey
+points in time: the start is a simulated hypothesis, far from the solution) and 'fallback' elsewhere."""
+
 RATE_PRIORS = ("quadratic", "huber")
 """Shapes of the brake and throttle rate prior (``reconstruction.rate_prior``)."""
 
@@ -83,7 +89,11 @@ class ReconstructionSettings:
     brake_groups : {'all', 'axle', 'wheel'}
         One brake (and throttle) profile for all wheels, one per axle or one per wheel.
     smoothing : tuple of float
-        Homotopy of the smooth twin's width, solved in order, each from the last.
+        Homotopy of the smooth twin's width, solved in order, each from the last; the last is the
+        width of the solution.
+    homotopy : {'auto', 'fallback', 'always'}
+        Whether the last width is solved directly first and the homotopy only where that does not
+        converge to a fit (see :data:`HOMOTOPIES`).
     rate_scales : dict
         Prior scale of input rates per profile: steer rad/s, brake 1/s (lock-up) or N/s, throttle N/s.
         The regularisation adds ``integral (dc/dt / scale)^2 dt / 0.05 s`` per profile (independent of
@@ -127,6 +137,7 @@ class ReconstructionSettings:
     controls: str = "linear"
     brake_groups: str = "axle"
     smoothing: tuple[float, ...] = (0.05, 0.01)
+    homotopy: str = "auto"
     rate_scales: dict = field(default_factory=dict)
     rate_prior: str = "quadratic"
     bounds: dict = field(default_factory=dict)
@@ -175,6 +186,9 @@ class ReconstructionSettings:
         if ss is not None and (isinstance(ss, bool) or not finite_number(ss) or not ss > 0):
             raise InputError(f"reconstruction.steady_start = {shown(ss)}: expected a positive yaw acceleration "
                              f"such as '170 deg/s^2', or false", field="reconstruction.steady_start")
+        if self.homotopy not in HOMOTOPIES:
+            raise InputError(f"reconstruction.homotopy = {self.homotopy!r}: expected one of "
+                             f"{', '.join(repr(k) for k in HOMOTOPIES)}", field="reconstruction.homotopy")
         if self.approach not in APPROACHES:
             raise InputError(f"reconstruction.approach = {self.approach!r}: expected one of "
                              f"{', '.join(repr(k) for k in APPROACHES)}", field="reconstruction.approach")
@@ -348,7 +362,7 @@ def parse(sec: Section, simulation_end_time: float, driver: DriverInputs | None 
     if sec.has("tolerance"):  # checked by the dataclass, shown as written
         kw["tolerance"] = sec.raw("tolerance")
     # checked by the dataclass
-    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "rate_prior"):
+    for k in (*INTEGERS, "controls", "brake_groups", "hessian", "approach", "homotopy", "rate_prior"):
         if sec.has(k):
             kw[k] = sec.raw(k)
     if sec.has("steady_start"):

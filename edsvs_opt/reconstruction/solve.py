@@ -173,14 +173,14 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     """Find the inputs and initial state that make the EDSVS model reproduce the evidence.
 
     Direct multiple shooting over the same integrator step that :func:`edsvs_opt.simulate` runs,
-    on the smooth twin of the model, with a homotopy over the smoothing widths of
-    ``case.settings.smoothing``; solved by IPOPT on the exact Hessian (or Gauss-Newton, by
-    ``reconstruction.hessian``). Where the evidence shows loss of control, a second start (a simulated
-    hypothesis or the track's guess, see :func:`~.guess.hypothesis_starts`) is solved when the first
-    does not converge to a fit within :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence, and where
-    none does, every start again on a finer homotopy (:func:`finer`: a stage at the geometric mean
-    between each two); the converged attempt that fits best is kept. The solution is replayed
-    through the exact model and the mismatch reported.
+    on the smooth twin of the model at the last smoothing width of ``case.settings.smoothing``,
+    solved by IPOPT on the exact Hessian (or Gauss-Newton, by ``reconstruction.hessian``). Where the
+    evidence shows loss of control, a second start (a simulated hypothesis or the track's guess, see
+    :func:`~.guess.hypothesis_starts`) is solved when the first does not converge to a fit within
+    :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence; where none does, every start again on
+    the homotopy over all the widths, then on a finer one (:func:`schedules`); the converged attempt
+    that fits best is kept. The solution is replayed through the exact model and the mismatch
+    reported.
 
     Parameters
     ----------
@@ -219,12 +219,8 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         build_s += 0.0 if cached else time.perf_counter() - t_build
         t0 += 0.0 if cached else time.perf_counter() - t_build
         attempts = []
-        sm = tuple(case.settings.smoothing)
-        fine = finer(sm)
-        # every start on the settings' homotopy; where none converges to a fit within
-        # FIT_WARNING_SIGMA of the evidence, every start on a finer one
         ok, memo = False, {}
-        for schedule in [sm] + ([fine] if not moved and fine != sm else []):
+        for schedule in schedules(case, moved > 0):
             for start, (guess, C0) in enumerate(starts):
                 attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule, memo))
                 ok = _fits(tx, attempts[-1])
@@ -266,6 +262,28 @@ def _fits(tx: Transcription, attempt: tuple) -> bool:
         return False
     r_ev = np.asarray(tx.f_res(w / scale, params)[0]).ravel()
     return not r_ev.size or fit_rms_sigma(channel_report(tx.observations, r_ev)) <= FIT_WARNING_SIGMA
+
+
+def schedules(case: Case, moved: bool = False) -> list[tuple[float, ...]]:
+    """The homotopies tried in turn, each from every start, until one converges to a fit within
+    :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence: the last width of ``smoothing`` alone
+    (unless ``reconstruction.homotopy`` says the homotopy first, :data:`~.settings.HOMOTOPIES`), then
+    all of ``smoothing`` (each stage warm-started from the one before), then :func:`finer` (not after
+    the windows ``moved``: the start is then a converged solution).
+
+    Directly at the last width first where a track, survey points or an EDR time the motion: on the
+    twin families with them it took half the iterations of the two-stage homotopy (spins 2,219
+    against 4,072, straight braking 1,206 against 2,569) and found the same solutions but for two
+    local ones (one lower, one higher). A scene's start is a simulated hypothesis, farther off: there
+    the direct solve failed on one yaw-mark scene of ten that the homotopy solves."""
+    rec = case.settings
+    sm = tuple(rec.smoothing)
+    first = rec.homotopy == "always" or (rec.homotopy == "auto" and marks_only_scene(case))
+    out: list[tuple[float, ...]] = []
+    for sched in ([] if first else [sm[-1:]]) + [sm] + ([] if moved else [finer(sm)]):
+        if sched not in out:
+            out.append(sched)
+    return out
 
 
 def finer(smoothing: tuple[float, ...]) -> tuple[float, ...]:
