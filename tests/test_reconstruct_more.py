@@ -193,11 +193,12 @@ def test_cli_reconstruct_writes_its_files(tmp_path, capfd):
     assert code == 0, out + err
     assert "Traceback" not in out + err
     # quiet by default: a line per smoothing stage, no IPOPT log
-    assert out.count("  smoothing ") == 2 and "largest gap" in out
+    assert "largest gap" in out
     assert out.count(" projected)") == 1  # the last stage's approach on the projected Hessian
     assert "EXIT:" not in out and "Number of Iterations" not in out
     for f in ("inputs.csv", "trajectory.csv", "summary.json", "reconstruction.png"):
         assert (out_dir / f).is_file(), f
+    assert out.count("  smoothing ") == len(json.loads((out_dir / "summary.json").read_text())["stages"]) >= 1
     assert not list(out_dir.glob(".tmp-*"))
     header = (out_dir / "inputs.csv").read_text().splitlines()[0].split(",")
     assert header == ["time_s", "steer_deg", "steer_lo95_deg", "steer_hi95_deg"]

@@ -171,7 +171,7 @@ class Transcription:
         predicted = {}
         for term in pr.evidence.terms:
             predicted |= term.predict(ctx)
-        s_lift, k_lift = D[D.numel() - self.n_lift:], 0
+        s_lift, k_lift = (D[D.numel() - self.n_lift:] if self.n_lift else ca.MX(0, 1)), 0
         for ob in self.observations:
             o, sg = ca.MX.sym(f"obs_{ob.name}", ob.n), ca.MX.sym(f"sig_{ob.name}", ob.n)
             d = predicted[ob.name] - o
