@@ -144,3 +144,20 @@ def test_with_a_point_of_impact_and_edr_speeds_the_pose_is_free_and_the_speed_st
     assert impact["yaw_rate_ci95_radps"] is None
     lo, hi = rec.control_band("steer")
     assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))  # the profile's bounds
+
+
+def test_a_weakly_pinned_direction_that_settles_below_the_ridge_is_pinned():
+    """w3 is free (no curvature, no constraint), so the KKT matrix is singular and the ridges serve.
+    With H = diag(4, 1e-9, 0, 0) and w1 = w2, the direction e1 + e2 has a curvature of 1e-9, between
+    the ridges d = 4e-8 and d / 100: w1's solution grows 45-fold from d to d / 100, then settles
+    (1.8-fold to d / 10^4), so w1 is pinned, weakly, with the solution at d / 10^4 (the exact one on
+    w1 = w2: 1 / 1e-9); w3 grows a hundredfold at each step and is not pinned."""
+    from edsvs_opt.reconstruction.uncertainty import solve_kkt
+
+    G = np.array([[0.0, 1.0, -1.0, 0.0]])
+    rhs = np.zeros((5, 3))
+    rhs[0, 0] = rhs[1, 1] = rhs[3, 2] = 1.0
+    sol, free = solve_kkt(_kkt(np.diag([4.0, 1e-9, 0.0, 0.0]), G), rhs)
+    assert free.tolist() == [False, False, True]
+    np.testing.assert_allclose(sol[0, 0], 0.25, rtol=1e-6)
+    np.testing.assert_allclose(sol[1, 1], 1e9, rtol=0.01)

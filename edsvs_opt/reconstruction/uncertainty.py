@@ -118,23 +118,39 @@ RIDGE = 1e-8
 
 def ridge_solve(system: KKT, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Solve a singular KKT system column by column: ``H + d I`` and ``-d I`` on the constraints' block
-    at ``d`` = :data:`RIDGE` and at ``d / 100`` (IPOPT's own regularisation, made explicit).
+    at ``d`` = :data:`RIDGE` and at ``d / 100`` (IPOPT's own regularisation, made explicit), and, for
+    the columns that grew between the two, at ``d / 10^4``.
 
     A KKT matrix is singular where the evidence and the priors leave a direction of the decisions
     free (with only a point of impact and EDR speeds, a steady steer traded against the initial pose,
     or an initial yaw rate the tires damp out before anything sees it). A quantity the evidence pins
-    (one orthogonal to those directions) has a solution that changes by ``O(d)`` between the two;
-    one it does not grows as ``1 / d``. Returns the solution at ``d / 100`` and, per column, whether
-    it grew more than tenfold (not pinned: its variance is infinite)."""
+    (one orthogonal to those directions) has a solution that changes by ``O(d)`` between the ridges;
+    one it does not grows as ``1 / d``, a hundredfold at each step. One that the evidence pins only
+    weakly (along a direction whose curvature lies between ``d / 100`` and ``d``) may grow tenfold at
+    the first step and then settle: it is not pinned only where it grows more than tenfold at both
+    (impact twin seed 21's initial speed, which its EDR speeds observe: 12.4 then 1.4). Returns the
+    solution at ``d / 100`` (at ``d / 10^4`` for such a weakly pinned column) and, per column, whether
+    it is not pinned (its variance infinite)."""
     n, m = system.n, system.n_eq
     d = RIDGE * max(float(np.max(np.abs(np.asarray(ca.diag(system.K[:n, :n]))))), 1e-300)
-    sols = []
-    for ridge in (d, d / 100):
+
+    def solve(ridge: float, columns: np.ndarray) -> np.ndarray:
         K = system.K + ca.diagcat(ridge * ca.DM.eye(n), -ridge * ca.DM.eye(m))
-        sols.append(np.asarray(ca.Linsol("kkt_ridge", "qr", K.sparsity()).solve(K, ca.DM(rhs))))
-    a, b = sols
-    grow = np.linalg.norm(b[:n], axis=0) / np.maximum(np.linalg.norm(a[:n], axis=0), 1e-300)
-    return b, ~np.isfinite(grow) | (grow > 10.0)
+        return np.asarray(ca.Linsol("kkt_ridge", "qr", K.sparsity()).solve(K, ca.DM(columns)))
+
+    def growth(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        g = np.linalg.norm(b[:n], axis=0) / np.maximum(np.linalg.norm(a[:n], axis=0), 1e-300)
+        return ~np.isfinite(g) | (g > 10.0)
+
+    a, b = solve(d, rhs), solve(d / 100, rhs)
+    free = growth(a, b)
+    if free.any():
+        idx = np.flatnonzero(free)
+        c = solve(d / 1e4, rhs[:, idx])
+        still = growth(b[:, idx], c)
+        b[:, idx[~still]] = c[:, ~still]  # weakly pinned: the solution nearer no ridge
+        free[idx] = still
+    return b, free
 
 
 def solve_kkt(system: KKT, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
