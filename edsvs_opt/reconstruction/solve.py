@@ -273,9 +273,11 @@ def schedules(case: Case, moved: bool = False) -> list[tuple[float, ...]]:
 
     Directly at the last width first where a track, survey points or an EDR time the motion: on the
     twin families with them it took half the iterations of the two-stage homotopy (spins 2,219
-    against 4,072, straight braking 1,206 against 2,569) and found the same solutions but for two
-    local ones (one lower, one higher). A scene's start is a simulated hypothesis, farther off: there
-    the direct solve failed on one yaw-mark scene of ten that the homotopy solves."""
+    against 4,072, straight braking 1,206 against 2,569) and found the same solutions, but for two
+    straight brakings (one objective lower, one higher) and 11 of 20 spins, which moved between local
+    solutions both ways (their z mean +0.54 -> +0.57, z sd 1.05 -> 0.96). A scene's start is a
+    simulated hypothesis, farther off: there the direct solve failed on one yaw-mark scene of ten that
+    the homotopy solves."""
     rec = case.settings
     sm = tuple(rec.smoothing)
     first = rec.homotopy == "always" or (rec.homotopy == "auto" and marks_only_scene(case))
