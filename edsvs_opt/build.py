@@ -137,6 +137,11 @@ def target_flags(cc: str) -> tuple[str, ...]:
     return ()
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask where the platform has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def _library_name(tag: str, cc: str, cflags: tuple[str, ...]) -> str:
     key_text = "\n".join([source_hash(), tag, cc, " ".join(cflags), platform.machine(), platform.system(),
                           ca.__version__])
@@ -147,7 +152,9 @@ def _library_name(tag: str, cc: str, cflags: tuple[str, ...]) -> str:
 def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Function]], tuple[str, ...]]]
                   ) -> list[tuple[list[ca.Function], Path | None]]:
     """:func:`compiled` for several libraries: the missing ones are generated one after the other,
-    then compiled side by side (one gcc process each), then loaded.
+    then compiled side by side (one gcc process per usable core, the largest source first: it is the
+    build's critical path), then loaded. On the EDR-record example the three sources took 14.3, 9.0
+    and 6.0 s of a core each: 15.0 s in all so, against 16.3 s with all three at once.
 
     ``specs`` holds ``(tag, names, make, cflags)`` per library; the result ``(functions, library)`` per
     spec, in order.
@@ -196,8 +203,9 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
                     err = f"cannot write the library: {exc.strerror or exc}"
             return err
 
-        run = [i for i in todo if i not in errors]
-        with ThreadPoolExecutor(max(1, len(run))) as pool:
+        # the largest source first, one gcc per core: the largest file is the build's critical path
+        run = sorted((i for i in todo if i not in errors), key=lambda i: -(works[i] / "edsvs_model.c").stat().st_size)
+        with ThreadPoolExecutor(max(1, min(len(run), usable_cores()))) as pool:
             try:
                 errors |= dict(zip(run, pool.map(cc_one, run)))
             except BaseException:  # interrupted: no compiler left running into a removed folder

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +28,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..build import usable_cores
 from ..layout import INPUTS, STATES, WHEELS
 from ..model import ModelStructure
 from ..simulate import ROLL_PITCH_LIMIT_RAD
@@ -53,7 +53,7 @@ POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_pus
           "warm_start_mult_bound_push": 1e-6}
 """IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
 the approach's point and multipliers, at a barrier below the approach's, not pushed off the bounds."""
-THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+THREADS = max(1, min(4, usable_cores()))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
 
