@@ -200,16 +200,21 @@ def holding_force(
 
     The seed's forces follow the sliding velocity and vanish with it, which leaves a braked vehicle
     at rest on a slope with no tire force. A braked wheel at rest holds its weight share of gravity's
-    in-plane pull, ``-(g_x, g_y) F_z / g_z``, up to ``min(F_brake, mu_s F_z)``. The weight
+    in-plane pull, ``-(g_x, g_y) F_z / g_z``, up to ``min(F_brake, mu_s F_z)`` (with ``F_z`` and
+    ``F_brake`` taken as at least 0). The weight
     ``1 - cos^2 - sin^2`` is 1 only at rest in the exact model (a bump of width eps in the smooth
     twin), so a moving wheel is never affected. Summed over four braked wheels the holding forces
     are exactly ``-m g_inplane``: a car parked on a grade loads its downhill axle.
     """
     gx, gy, gz = gravity
     at_rest = 1 - cos_a * cos_a - sin_a * sin_a
-    demand_x, demand_y = (-gx / gz) * fz_position, (-gy / gz) * fz_position
+    # a load iterate of the load loop may be below 0 (no contact: nothing held); the lock-up's
+    # attempted force is then negative, and held at 0 it keeps the ratio below in [0, 1]: unheld, the
+    # smooth twin's at_rest bump (1e-7 at 30 m/s) times a ratio of -1e10 made the loop diverge
+    fz_plus = ops.max(fz_position, 0)
+    demand_x, demand_y = (-gx / gz) * fz_plus, (-gy / gz) * fz_plus
     slope = ca.sqrt(gx * gx + gy * gy + 1e-30) / gz  # tan of the slope; the 1e-30 keeps AD finite on the level
-    demand = slope * ops.max(fz_position, 0)
-    available = ops.min(f_brake, tp.mu_s * ops.max(fz_position, 0))
+    demand = slope * fz_plus
+    available = ops.min(ops.max(f_brake, 0.0), tp.mu_s * fz_plus)
     scale = at_rest * ops.min(1.0, available / ops.max(demand, FZ_FLOOR_N * 1e-6))
     return demand_x * scale, demand_y * scale
