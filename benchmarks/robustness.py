@@ -16,7 +16,9 @@ median solve over its solve. The last line is ``key=value`` pairs with at least 
 ``solved_fraction_min``, ``coverage``, ``coverage_family_min``, ``zsd``, ``median_solve_s``,
 ``max_solve_s``. No target is asserted; a case that raises is reported as unsolved.
 
-Run: ``python benchmarks/robustness.py [--per-family 20] [--families a,b] [--first-seed 0] [--quick]``.
+Run: ``python benchmarks/robustness.py [--per-family 20] [--families a,b] [--first-seed 0] [--quick]
+[--grade G --cross-slope C]`` (every case on that road: the truth, its stopping test and the
+reconstruction; the seeds draw the same vehicles, manoeuvres and noise as on the level).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import numpy as np  # noqa: E402
 
 import edsvs_opt  # noqa: E402
 from edsvs_opt.reconstruction.twins import FAMILIES, make_case, score  # noqa: E402
+from edsvs_opt.surface import Surface  # noqa: E402
 from report import finish  # noqa: E402
 
 BASELINE = ROOT / "problems" / "reconstruction" / "lane_change_video.toml"
@@ -63,9 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="2 cases per family")
     ap.add_argument("--json", type=Path, help="write every case's row here")
+    ap.add_argument("--grade", type=float, default=0.0, help="road grade of every case (rise over run, e.g. -0.06)")
+    ap.add_argument("--cross-slope", type=float, default=0.0, help="road cross-slope of every case (e.g. 0.03)")
     args = ap.parse_args(argv)
     per = 2 if args.quick else args.per_family
     fams = [f.strip() for f in args.families.split(",") if f.strip()]
+    road = Surface(grade=args.grade, cross_slope=args.cross_slope)  # a bad slope: the Surface's own error
     failures: list[str] = []
 
     base = edsvs_opt.reconstruct(edsvs_opt.load_case(BASELINE))
@@ -77,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in range(args.first_seed, args.first_seed + per):
             t0 = time.perf_counter()
             try:
-                twin = make_case(fam, seed)
+                twin = make_case(fam, seed, road)
                 rec = edsvs_opt.reconstruct(twin.case)
                 row = score(twin, rec)
             except Exception as exc:  # a case that raises is an unsolved case, reported
@@ -112,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
           "median_solve_s": f"{pooled['median_s']:.3f}", "max_solve_s": f"{pooled['max_s']:.3f}",
           "median_iterations": f"{pooled['median_it']:.0f}", "max_iterations": f"{pooled['max_it']:.0f}",
           "baseline_solve_s": f"{base.solve_time_s:.3f}",
-          "median_over_baseline": f"{pooled['median_s'] / max(base.solve_time_s, 1e-9):.2f}"}
+          "median_over_baseline": f"{pooled['median_s'] / max(base.solve_time_s, 1e-9):.2f}",
+          "grade": f"{road.grade:g}", "cross_slope": f"{road.cross_slope:g}"}
     kv |= {f"solved_{f}": f"{s['solved']:.3f}" for f, s in fam_stats.items()}
     return finish(kv, failures)
 

@@ -60,7 +60,8 @@ class ModelStructure:
         (:func:`pack_params` refuses a vehicle with antilock for such a structure).
     sloped : bool
         False leaves the holding force of braked wheels at rest out: exact on a level road, where it
-        is zero (:func:`pack_params` refuses a grade or cross-slope for such a structure).
+        is zero (:func:`pack_params` refuses a grade or cross-slope for such a structure). The smooth
+        twin never has it (``dynamics.wheel_forces``: below its rest blend speed it is frozen).
     load_tolerance_g : float
         0: every load loop runs its full iteration count (one SX expression; the smooth twin, whose
         derivatives must not jump). > 0: each loop stops as soon as its residual is at most this

@@ -44,6 +44,19 @@ def test_fresh_case_solves_and_its_interval_holds_the_truth(family, seed):
     assert sum(st[2] for st in row["stages"]) == row["iterations"] and row["stages"][-1][3]
 
 
+def test_a_braking_to_rest_on_a_slope_solves_and_its_interval_holds_the_truth():
+    """Straight braking seed 3 on a 6 % downhill grade with a 3 % cross-slope (56 % lock-up, to rest):
+    with the exact model's holding force in the smooth twin, its rest phase left the Hessian so
+    indefinite that every attempt stopped at the iteration limit (1,214 iterations in all)."""
+    from edsvs_opt.surface import Surface
+
+    twin = make_case("straight_braking", 3, Surface(grade=-0.06, cross_slope=0.03))
+    rec = edsvs_opt.reconstruct(twin.case)
+    row = score(twin, rec)
+    assert row["solved"] and row["covered"], (twin.description, rec.stages, rec.messages)
+    assert rec.replay_max_deviation_m() < 1.0
+
+
 def test_cases_are_reproducible_and_name_the_users_unknowns():
     a, b = make_case("braking_turn", 7), make_case("braking_turn", 7)
     assert a.description == b.description and a.initial_speed_mps == b.initial_speed_mps
@@ -67,6 +80,21 @@ def test_a_scene_case_has_marks_no_track_its_own_frame_and_a_prior_pose_off_the_
     truth, prior = twin.truth.initial, twin.case.initial
     assert math.hypot(truth.x_m, truth.y_m) > 1.0
     assert 0.0 < math.hypot(prior.x_m - truth.x_m, prior.y_m - truth.y_m) < 10.0
+
+
+def test_a_case_on_a_slope_draws_the_level_cases_vehicle_manoeuvre_and_noise():
+    from edsvs_opt.surface import Surface
+
+    road = Surface(grade=-0.06, cross_slope=0.03)
+    level, sloped = make_case("spin_to_rest", 0), make_case("spin_to_rest", 0, road)
+    assert sloped.truth.surface == road and sloped.case.surface == road and level.case.surface == Surface()
+    assert sloped.initial_speed_mps == level.initial_speed_mps
+    assert sloped.truth.driver.tables() == level.truth.driver.tables()
+    assert "grade -6.0 %, cross-slope +3.0 %" in sloped.description and "grade" not in level.description
+    # the same noise draws on a motion that differs: downhill, the car slides farther
+    assert sloped.case.evidence.first(Track).x.values[-1] != level.case.evidence.first(Track).x.values[-1]
+    with pytest.raises(InputError, match="twin surface: expected a Surface, got float"):
+        make_case("spin_to_rest", 0, -0.06)
 
 
 def test_unknown_family_is_refused_with_the_choices():

@@ -288,18 +288,20 @@ def _brake_tables(levels: dict[str, float], t0: float, width: float) -> dict[str
     return {w: _table(t, lambda t, b=b: np.minimum(b * _ramp(t, t0, width), 1.0)) for w, b in levels.items()}
 
 
-def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float
-               ) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
-    """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description."""
+def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float,
+               road: Surface | None = None) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
+    """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description
+    (``road``, default level, is where the stopping time is simulated)."""
+    road = road if road is not None else Surface()
     sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
     if family in SAME_MANOEUVRE:
-        driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed)
+        driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed, road)
         if family == "edr_record":  # a whole second: the record's first sample at t = 0
             horizon = float(round(horizon))
         return driver, horizon, veh, () if family == "yaw_marks" else extra, words
 
     def stop_time(driver: DriverInputs, vehicle: Vehicle) -> float | None:
-        res = simulate(Problem("stop", vehicle, Surface(), InitialState(speed_mps=speed), driver, sim))
+        res = simulate(Problem("stop", vehicle, road, InitialState(speed_mps=speed), driver, sim))
         return float(res.time_s[-1]) if res.termination == "at_rest" else None
 
     if family == "lane_change":
@@ -423,22 +425,28 @@ def _evidence(family: str, rng: np.random.Generator, res: Any, veh: Vehicle, hor
     return Evidence(tuple(t for t in (track, edr, rest, impact) if t is not None) + tuple(marks))
 
 
-def make_case(family: str, seed: int) -> TwinCase:
+def make_case(family: str, seed: int, surface: Surface | None = None) -> TwinCase:
     """The twin case number ``seed`` of ``family`` (deterministic: the same seed gives the same case).
 
     A draw whose truth lifts a wheel (outside the yaw-plane model) is drawn again from the same stream.
+    ``surface`` (default level) is the road of the truth, of every draw's stopping test and of the
+    reconstruction; the random draws do not depend on it, so a seed's vehicle, manoeuvre and noise
+    are the same on every road.
     """
     if family not in FAMILIES:
         raise InputError(f"twin family {family!r}: expected one of {', '.join(FAMILIES)}", field="family")
+    if surface is not None and not isinstance(surface, Surface):
+        raise InputError(f"twin surface: expected a Surface, got {type(surface).__name__}", field="surface")
+    road = surface if surface is not None else Surface()
     rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
     for _ in range(50):
         vname = str(rng.choice(VEHICLES))
         speed = rng.uniform(30.0, 60.0 if family == "throttle" else 80.0) * MPH
-        driver, horizon, veh, extra, words = _manoeuvre(family, rng, _vehicle(vname), vname, speed)
+        driver, horizon, veh, extra, words = _manoeuvre(family, rng, _vehicle(vname), vname, speed, road)
         start = InitialState(speed_mps=speed)
         if family in SCENE_FRAME:
             start = InitialState(*rng.uniform(-50.0, 50.0, 2), rng.uniform(-math.pi, math.pi), speed)
-        truth = Problem(f"{family} {seed} (truth)", veh, Surface(), start, driver,
+        truth = Problem(f"{family} {seed} (truth)", veh, road, start, driver,
                         SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S,
                                            end_time_s=horizon))
         res = simulate(truth)
@@ -468,7 +476,8 @@ def make_case(family: str, seed: int) -> TwinCase:
     parts += [f"{m.label} ({m.wheel}) {m.n} points, {100 * m.sigma_m:.0f} cm" for m in evidence.terms
               if isinstance(m, TireMark)]
     return TwinCase(family, int(seed), case, truth, speed,
-                    f"{vname} at {speed / MPH:.1f} mph: {words}, {res.termination} at {res.time_s[-1]:.2f} s; "
+                    f"{vname} at {speed / MPH:.1f} mph: {words}, {res.termination} at {res.time_s[-1]:.2f} s"
+                    f"{f', grade {100 * road.grade:+.1f} %, cross-slope {100 * road.cross_slope:+.1f} %' if road.sloped else ''}; "
                     f"evidence: {', '.join(p for p in parts if p)}")
 
 
