@@ -17,8 +17,9 @@ median solve over its solve. The last line is ``key=value`` pairs with at least 
 ``max_solve_s``. No target is asserted; a case that raises is reported as unsolved.
 
 Run: ``python benchmarks/robustness.py [--per-family 20] [--families a,b] [--first-seed 0] [--quick]
-[--grade G --cross-slope C]`` (every case on that road: the truth, its stopping test and the
-reconstruction; the seeds draw the same vehicles, manoeuvres and noise as on the level).
+[--grade G --cross-slope C --friction-factor F]`` (every case on that road: the truth, its
+stopping test and the reconstruction; the seeds draw the same vehicles, manoeuvres and noise as on
+the level, dry road).
 """
 
 from __future__ import annotations
@@ -68,10 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, help="write every case's row here")
     ap.add_argument("--grade", type=float, default=0.0, help="road grade of every case (rise over run, e.g. -0.06)")
     ap.add_argument("--cross-slope", type=float, default=0.0, help="road cross-slope of every case (e.g. 0.03)")
+    ap.add_argument("--friction-factor", type=float, default=1.0, help="road friction factor of every case (e.g. 0.6)")
     args = ap.parse_args(argv)
     per = 2 if args.quick else args.per_family
     fams = [f.strip() for f in args.families.split(",") if f.strip()]
-    road = Surface(grade=args.grade, cross_slope=args.cross_slope)  # a bad slope: the Surface's own error
+    # a bad value: the Surface's own error
+    road = Surface(grade=args.grade, cross_slope=args.cross_slope, friction_factor=args.friction_factor)
     failures: list[str] = []
 
     base = edsvs_opt.reconstruct(edsvs_opt.load_case(BASELINE))
@@ -119,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
           "median_iterations": f"{pooled['median_it']:.0f}", "max_iterations": f"{pooled['max_it']:.0f}",
           "baseline_solve_s": f"{base.solve_time_s:.3f}",
           "median_over_baseline": f"{pooled['median_s'] / max(base.solve_time_s, 1e-9):.2f}",
-          "grade": f"{road.grade:g}", "cross_slope": f"{road.cross_slope:g}"}
+          "grade": f"{road.grade:g}", "cross_slope": f"{road.cross_slope:g}",
+          "friction_factor": f"{road.friction_factor:g}"}
     kv |= {f"solved_{f}": f"{s['solved']:.3f}" for f, s in fam_stats.items()}
     return finish(kv, failures)
 

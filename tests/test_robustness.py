@@ -93,6 +93,7 @@ def test_a_case_on_a_slope_draws_the_level_cases_vehicle_manoeuvre_and_noise():
     assert "grade -6.0 %, cross-slope +3.0 %" in sloped.description and "grade" not in level.description
     # the same noise draws on a motion that differs: downhill, the car slides farther
     assert sloped.case.evidence.first(Track).x.values[-1] != level.case.evidence.first(Track).x.values[-1]
+    assert "friction factor 0.6;" in make_case("lane_change", 1, Surface(friction_factor=0.6)).description
     with pytest.raises(InputError, match="twin surface: expected a Surface, got float"):
         make_case("spin_to_rest", 0, -0.06)
 

@@ -477,8 +477,15 @@ def make_case(family: str, seed: int, surface: Surface | None = None) -> TwinCas
               if isinstance(m, TireMark)]
     return TwinCase(family, int(seed), case, truth, speed,
                     f"{vname} at {speed / MPH:.1f} mph: {words}, {res.termination} at {res.time_s[-1]:.2f} s"
-                    f"{f', grade {100 * road.grade:+.1f} %, cross-slope {100 * road.cross_slope:+.1f} %' if road.sloped else ''}; "
+                    f"{_road_words(road)}; "
                     f"evidence: {', '.join(p for p in parts if p)}")
+
+
+def _road_words(road: Surface) -> str:
+    """The road of a case where it is not level and dry, for its description."""
+    words = [f"grade {100 * road.grade:+.1f} %, cross-slope {100 * road.cross_slope:+.1f} %"] if road.sloped else []
+    words += [f"friction factor {road.friction_factor:g}"] if road.friction_factor != 1.0 else []
+    return "".join(f", {w}" for w in words)
 
 
 FAMILIES = ("lane_change", "straight_braking", "braking_turn", "spin_to_rest", "throttle", "skid_marks", "yaw_marks",
