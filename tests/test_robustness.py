@@ -82,7 +82,7 @@ def test_a_scene_case_has_marks_no_track_its_own_frame_and_a_prior_pose_off_the_
     assert 0.0 < math.hypot(prior.x_m - truth.x_m, prior.y_m - truth.y_m) < 10.0
 
 
-def test_a_case_on_a_slope_draws_the_level_cases_vehicle_manoeuvre_and_noise():
+def test_a_case_on_a_slope_draws_the_level_cases_vehicle_manoeuvre_and_start():
     from edsvs_opt.surface import Surface
 
     road = Surface(grade=-0.06, cross_slope=0.03)
@@ -94,6 +94,10 @@ def test_a_case_on_a_slope_draws_the_level_cases_vehicle_manoeuvre_and_noise():
     # the same noise draws on a motion that differs: downhill, the car slides farther
     assert sloped.case.evidence.first(Track).x.values[-1] != level.case.evidence.first(Track).x.values[-1]
     assert "friction factor 0.6;" in make_case("lane_change", 1, Surface(friction_factor=0.6)).description
+    # a scene's truth starts at a random heading: its stopping time (the horizon) is taken there
+    scene = make_case("skid_marks", 4, Surface(grade=0.08, cross_slope=-0.04))
+    assert scene.truth.initial == make_case("skid_marks", 4).truth.initial
+    assert edsvs_opt.simulate(scene.truth).termination == "at_rest"
     with pytest.raises(InputError, match="twin surface: expected a Surface, got float"):
         make_case("spin_to_rest", 0, -0.06)
 

@@ -50,6 +50,7 @@ The families (:data:`FAMILIES`):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable
@@ -289,19 +290,21 @@ def _brake_tables(levels: dict[str, float], t0: float, width: float) -> dict[str
 
 
 def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float,
-               road: Surface | None = None) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
+               road: Surface | None = None, heading: float = 0.0
+               ) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
     """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description
-    (``road``, default level, is where the stopping time is simulated)."""
+    (``road``, default level, and ``heading``, rad, are where the stopping time is simulated; the
+    draws from ``rng`` do not depend on them)."""
     road = road if road is not None else Surface()
     sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
     if family in SAME_MANOEUVRE:
-        driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed, road)
+        driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed, road, heading)
         if family == "edr_record":  # a whole second: the record's first sample at t = 0
             horizon = float(round(horizon))
         return driver, horizon, veh, () if family == "yaw_marks" else extra, words
 
     def stop_time(driver: DriverInputs, vehicle: Vehicle) -> float | None:
-        res = simulate(Problem("stop", vehicle, road, InitialState(speed_mps=speed), driver, sim))
+        res = simulate(Problem("stop", vehicle, road, InitialState(heading_rad=heading, speed_mps=speed), driver, sim))
         return float(res.time_s[-1]) if res.termination == "at_rest" else None
 
     if family == "lane_change":
@@ -429,9 +432,10 @@ def make_case(family: str, seed: int, surface: Surface | None = None) -> TwinCas
     """The twin case number ``seed`` of ``family`` (deterministic: the same seed gives the same case).
 
     A draw whose truth lifts a wheel (outside the yaw-plane model) is drawn again from the same stream.
-    ``surface`` (default level) is the road of the truth, of every draw's stopping test and of the
-    reconstruction; the random draws do not depend on it, so a seed's vehicle, manoeuvre and noise
-    are the same on every road.
+    ``surface`` (default level) is the road of the truth, of every draw's stopping test (at the
+    truth's start heading) and of the reconstruction. A seed's vehicle, speed, manoeuvre and start
+    are the same on every road; its evidence comes from the same random stream, so its noise is the
+    level case's as far as the motion gives the same samples (a longer slide draws more).
     """
     if family not in FAMILIES:
         raise InputError(f"twin family {family!r}: expected one of {', '.join(FAMILIES)}", field="family")
@@ -442,10 +446,14 @@ def make_case(family: str, seed: int, surface: Surface | None = None) -> TwinCas
     for _ in range(50):
         vname = str(rng.choice(VEHICLES))
         speed = rng.uniform(30.0, 60.0 if family == "throttle" else 80.0) * MPH
+        drawn = copy.deepcopy(rng)  # the manoeuvre's draws, to repeat them at the start's heading
         driver, horizon, veh, extra, words = _manoeuvre(family, rng, _vehicle(vname), vname, speed, road)
         start = InitialState(speed_mps=speed)
         if family in SCENE_FRAME:
             start = InitialState(*rng.uniform(-50.0, 50.0, 2), rng.uniform(-math.pi, math.pi), speed)
+            if road.sloped:  # the stopping time at the start's heading: across or down the slope it is longer
+                driver, horizon, veh, extra, words = _manoeuvre(family, drawn, _vehicle(vname), vname, speed, road,
+                                                                start.heading_rad)
         truth = Problem(f"{family} {seed} (truth)", veh, road, start, driver,
                         SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S,
                                            end_time_s=horizon))
