@@ -154,7 +154,7 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
     """:func:`compiled` for several libraries: the missing ones are generated one after the other,
     then compiled side by side (one gcc process per usable core, the largest source first: it is the
     build's critical path), then loaded. On the EDR-record example the three sources took 14.3, 9.0
-    and 6.0 s of a core each: 15.0 s in all so, against 16.3 s with all three at once.
+    and 6.0 s of a core each: 15.0 s in all this way, against 16.3 s with all three at once.
 
     ``specs`` holds ``(tag, names, make, cflags)`` per library; the result ``(functions, library)`` per
     spec, in order.

@@ -107,7 +107,7 @@ def wheel_forces(structure: ModelStructure, U: View, P: View, K: View, w: str, f
     c, s = K[f"cos_delta_{w}"], K[f"sin_delta_{w}"]
     # the holding force of a braked wheel at rest (tire.holding_force), in the exact model only: the smooth
     # twin is frozen below its rest blend speed anyway, and the force's bump of width eps in the contact
-    # speed made the Hessian of a rest phase on a slope indefinite (IPOPT's regularisation at 1e12)
+    # speed would make the Hessian of a rest phase on a slope strongly indefinite
     holds = structure.sloped and not structure.smooth
     g_tire = (K[f"gx_tire_{w}"], K[f"gy_tire_{w}"], K[f"gz_tire_{w}"]) if holds else None
     tf = tire_forces(ops, tire_params(P, w), fz, K[f"cos_alpha_{w}"], K[f"sin_alpha_{w}"], U[f"brake_{w}"],

@@ -208,9 +208,8 @@ def holding_force(
     """
     gx, gy, gz = gravity
     at_rest = 1 - cos_a * cos_a - sin_a * sin_a
-    # a load iterate of the load loop may be below 0 (no contact: nothing held); the lock-up's
-    # attempted force is then negative, and held at 0 it keeps the ratio below in [0, 1]: unheld, the
-    # smooth twin's at_rest bump (1e-7 at 30 m/s) times a ratio of -1e10 made the loop diverge
+    # a load below 0 (a load loop's iterate) holds nothing, and the lock-up's attempted force, negative
+    # with it, is taken as 0: the ratio below stays in [0, 1] whatever the iterate
     fz_plus = ops.max(fz_position, 0)
     demand_x, demand_y = (-gx / gz) * fz_plus, (-gy / gz) * fz_plus
     slope = ca.sqrt(gx * gx + gy * gy + 1e-30) / gz  # tan of the slope; the 1e-30 keeps AD finite on the level
