@@ -289,13 +289,11 @@ def _brake_tables(levels: dict[str, float], t0: float, width: float) -> dict[str
     return {w: _table(t, lambda t, b=b: np.minimum(b * _ramp(t, t0, width), 1.0)) for w, b in levels.items()}
 
 
-def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float,
-               road: Surface | None = None, heading: float = 0.0
-               ) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
+def _manoeuvre(family: str, rng: np.random.Generator, veh: Vehicle, vname: str, speed: float, road: Surface,
+               heading: float = 0.0) -> tuple[DriverInputs, float, Vehicle, tuple[str, ...], str]:
     """Driver tables, horizon, vehicle (antilock may be set), extra unknowns and a description
-    (``road``, default level, and ``heading``, rad, are where the stopping time is simulated; the
-    draws from ``rng`` do not depend on them)."""
-    road = road if road is not None else Surface()
+    (``road`` and ``heading``, rad, are where the stopping time is simulated; the draws from ``rng``
+    do not depend on them)."""
     sim = SimulationControls(timestep_s=TRUTH_STEP_S, output_interval_s=TRUTH_STEP_S, end_time_s=20.0)
     if family in SAME_MANOEUVRE:
         driver, horizon, veh, extra, words = _manoeuvre(SAME_MANOEUVRE[family], rng, veh, vname, speed, road, heading)
