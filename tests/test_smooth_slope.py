@@ -3,9 +3,9 @@ load loop iterates, so the twin follows the exact model at speed.
 
 Found on a spin reconstructed on a 6 % downhill grade with a 3 % cross-slope: at a sliding state
 with the rear wheels locked, a load iterate below 0 made the lock-up's attempted force negative, the
-holding force's ratio ``available / demand`` about -1e10, and the smooth twin's at-rest bump (1e-7 at
-30 m/s) times that ratio a force of 1e5 N: the load loop diverged (residual 970 g) and the shooting
-interval returned NaN from an ordinary start.
+holding force's ratio ``available / demand`` a huge negative number, which the smooth twin's at-rest
+bump (about 1e-7 at 30 m/s) did not make up for: the load loop diverged (loads of 48,000 and -35,600 N,
+residual 970 g) and the shooting interval returned NaN from an ordinary start.
 """
 
 from __future__ import annotations
