@@ -75,6 +75,21 @@ def test_a_spin_has_two_starts_the_refined_hypothesis_first_and_it_fits_within_t
     assert first is not g and abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))) < 15
 
 
+def test_each_lock_pattern_is_refined_so_a_slow_guess_still_finds_the_all_locked_spin():
+    # every wheel locked 0.35 s after a -6.2 deg step at 37.5 mph; the track's guess starts 0.26 m/s
+    # slow, so on the grid five front lock-ups fit better than any all-locked run (misfit 1,522 against
+    # 2,180); refined, the all-locked run fits best by far (34 against 666; the truth's own: 21)
+    case = make_case("spin_to_rest", 40)
+    pr, profs, nodes, g, C = _start(case)
+    first, C1 = hypothesis_starts(pr, profs, g, C, nodes)[0]
+    names = [p.name for p in profs]
+    assert first is not g
+    assert C1[names.index("brake_front"), -1] == 1.0 and C1[names.index("brake_rear"), -1] == 1.0
+    truth = edsvs_opt.simulate(case.truth)
+    d = first["psi_rad"][-1] - truth.state("psi_rad")[-1]
+    assert abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))) < 20
+
+
 def test_refine_is_a_compass_search_that_never_worsens_and_finds_a_quadratic_minimum():
     from edsvs_opt.reconstruction.guess import _Hypothesis
 

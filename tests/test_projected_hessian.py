@@ -112,3 +112,57 @@ def test_only_a_scene_of_marks_alone_warms_up_on_the_projected_hessian():
     folder = Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
     assert not marks_only_scene(edsvs_opt.load_case(folder / "skid_onset.toml"))  # marks and a camera track
     assert marks_only_scene(edsvs_opt.load_case(folder / "skid_to_rest.toml"))
+
+
+class _FakeSolver:
+    """An IPOPT stand-in: returns ``x0`` + 1 with the status it was given, recording its calls."""
+
+    def __init__(self, name: str, success: bool, iterations: int, calls: list) -> None:
+        self.name, self.success, self.iterations, self.calls = name, success, iterations, calls
+
+    def __call__(self, **kw):
+        self.calls.append((self.name, float(kw["x0"][0])))
+        return {"x": np.asarray(kw["x0"]) + 1.0, "lam_g": np.zeros(1), "lam_x": np.zeros(1)}
+
+    def stats(self) -> dict:
+        return {"success": self.success, "iter_count": self.iterations}
+
+
+class _FakeTranscription:
+    def __init__(self, polish_success: dict, approach_success: bool = True) -> None:
+        self.calls: list = []
+        self.polish_success, self.approach_success = polish_success, approach_success
+
+    def solver(self, level=0, max_iterations=None, warm_start=False, projected=False, polish=None):
+        if projected:
+            return _FakeSolver("approach", self.approach_success, 40, self.calls)
+        if polish is not None:
+            return _FakeSolver(f"polish {polish:g}", self.polish_success[polish], 200 if not self.polish_success[polish]
+                               else 30, self.calls)
+        return _FakeSolver("exact", True, 90, self.calls)
+
+
+def test_the_polish_tries_each_barrier_from_the_approachs_point_until_one_converges():
+    from edsvs_opt.reconstruction.solve import _solve_stage
+    from edsvs_opt.reconstruction.transcription import POLISH_BARRIERS
+
+    assert POLISH_BARRIERS == (1e-5, 1e-3)
+    kw = {"x0": np.zeros(1)}
+    # the first converges: the second is never tried
+    tx = _FakeTranscription({1e-5: True, 1e-3: True})
+    sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert tx.calls == [("approach", 0.0), ("polish 1e-05", 1.0)] and before == 40 and st["success"]
+    # the first fails: the second starts from the approach's point too, and the failed one's
+    # iterations are counted before it
+    tx = _FakeTranscription({1e-5: False, 1e-3: True})
+    sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert tx.calls == [("approach", 0.0), ("polish 1e-05", 1.0), ("polish 0.001", 1.0)]
+    assert before == 240 and st["success"] and float(sol["x"][0]) == 2.0
+    # none converges: the last polish's failure is the stage's
+    tx = _FakeTranscription({1e-5: False, 1e-3: False})
+    sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert len(tx.calls) == 3 and before == 240 and not st["success"]
+    # the approach fails: the exact solve from the stage's own start, no polish
+    tx = _FakeTranscription({1e-5: True, 1e-3: True}, approach_success=False)
+    sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert tx.calls == [("approach", 0.0), ("exact", 0.0)] and before == 40

@@ -440,8 +440,11 @@ def _aligned(case: Case, res: Any, init: Any) -> Any:
 
 
 HYPOTHESIS_REFINED = 3
-"""With a track, the best few grid hypotheses refined by :func:`_refine` before the best of all is
-chosen; without one, the best of each steer onset."""
+"""With a track, the best grid hypothesis of each of this many lock patterns (which brake profiles
+lock), the patterns ranked by their best, is refined by :func:`_refine` before the best of all is
+chosen; without one, the best of each steer onset. One pattern's neighbours on the grid refine to one
+explanation: a spin with every wheel locked, started a little slow from the track, fits worse on the
+grid than a front lock-up, and better than any once its speed and onsets are refined."""
 REFINE_STEPS = (math.radians(1.5), 0.08, 0.08, 1.0, math.radians(3.0))
 """First steps of the refinement: steer step (rad), steer onset (s), each locked axle's lag (s), initial
 speed (m/s), initial heading (rad); halved when no step helps, down to an eighth."""
@@ -685,9 +688,11 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
             for dv in speeds]
     scored = sorted(((score(h), i, h) for i, (h, _) in enumerate(grid)), key=lambda t: (t[0], t[1]))
     finalists: dict[Any, tuple[_Hypothesis, float]] = {}  # best first
-    for rank, (m, _, h) in enumerate(scored):
-        if math.isfinite(m) and (scene or rank < HYPOTHESIS_REFINED):
-            finalists.setdefault(h.onset if scene else rank, (h, m))
+    for m, _, h in scored:
+        if not math.isfinite(m):
+            break
+        if scene or len(finalists) < HYPOTHESIS_REFINED:  # each onset, or each of the best lock patterns
+            finalists.setdefault(h.onset if scene else h.levels, (h, m))
     refined = [_refine(score, h, m) for h, m in finalists.values()]
     best, best_misfit = min(refined, key=lambda t: t[1], default=(None, math.inf))
     if best is None or not best_misfit < base_misfit:

@@ -21,7 +21,7 @@ from .context import IX
 from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts, initial_guess, replay_driver
 from .diagnostics import channel_report, failure_messages, fit_rms_sigma
 from .result import Reconstruction
-from .transcription import Transcription, layout_key, marks_only_scene
+from .transcription import POLISH_BARRIERS, Transcription, layout_key, marks_only_scene
 from .unknowns import profiles
 from .uncertainty import covariance
 
@@ -365,14 +365,15 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
 
 def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, last: bool, projected: bool
                  ) -> tuple[dict, dict, int]:
-    """One homotopy stage from ``kw``: its solution, IPOPT's stats and the iterations of a projected
-    approach that came before (counted apart from the stats').
+    """One homotopy stage from ``kw``: its solution, IPOPT's stats and the iterations that came before
+    (a projected approach, polishes that did not converge; counted apart from the stats').
 
     With ``projected`` (``reconstruction.approach = 'projected'``), IPOPT first runs on the projected
     Hessian to the warm-start tolerances. A warm-start stage that converges so is done; the last stage
-    is then polished on the exact Hessian from that point and its multipliers. Where the projected run
-    does not converge, the stage is solved on the exact Hessian from ``kw``'s own start."""
-    approach, polish = 0, False
+    is then polished on the exact Hessian from that point and its multipliers, from each barrier of
+    :data:`~.transcription.POLISH_BARRIERS` in turn until one converges. Where the projected run does
+    not converge, the stage is solved on the exact Hessian from ``kw``'s own start."""
+    before = 0
     if projected:
         pre = tx.solver(level, limit, warm_start=True, projected=True)
         sol = pre(**kw)
@@ -380,12 +381,17 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
         ok = bool(st["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
         if ok and not last:
             return sol, st, 0
-        approach, polish = int(st["iter_count"]), ok
+        before = int(st["iter_count"])
         if ok:
-            kw = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
-    solver = tx.solver(level, None if last else limit, warm_start=not last, polish=polish)
-    sol = solver(**kw)
-    return sol, solver.stats(), approach
+            at = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
+            for k, barrier in enumerate(POLISH_BARRIERS):
+                solver = tx.solver(level, polish=barrier)
+                sol, st = solver(**at), solver.stats()
+                if st["success"] or k == len(POLISH_BARRIERS) - 1:
+                    return sol, st, before
+                before += int(st["iter_count"])
+    solver = tx.solver(level, None if last else limit, warm_start=not last)
+    return solver(**kw), solver.stats(), before
 
 
 def _assemble(case: Case, tx: Transcription, w: np.ndarray, params: np.ndarray, scale: np.ndarray,

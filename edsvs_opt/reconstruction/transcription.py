@@ -49,10 +49,15 @@ share of the profile's rate scale."""
 WARM_START_TOL, WARM_START_GAP = 1e-2, 1e-3
 """IPOPT's ``tol`` and ``compl_inf_tol``, and its ``constr_viol_tol`` (the gaps in units of the state
 scales), in a homotopy stage before the last."""
-POLISH = {"mu_init": 1e-5, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
-          "warm_start_mult_bound_push": 1e-6}
+POLISH = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
 """IPOPT options of the exact polish after the projected approach (``reconstruction.approach``): from
-the approach's point and multipliers, at a barrier below the approach's, not pushed off the bounds."""
+the approach's point and multipliers, not pushed off the bounds."""
+POLISH_BARRIERS = (1e-5, 1e-3)
+"""The barriers the polish starts from, tried in turn until one converges: below the approach's final
+1e-3 first (fewer iterations, mostly), then at it. From 1e-5 the first step re-centres every bound
+and inequality at once; where that throws the polish into restoration (fresh spin seed 40: 200
+iterations, objective 11.8 -> 187), the barrier's own decrease from 1e-3 converges (71 iterations,
+objective 11.77); on spin seed 8 it is the other way round."""
 THREADS = max(1, min(4, usable_cores()))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
@@ -383,7 +388,7 @@ class Transcription:
         return ca.DM(ca.Sparsity.triplet(self.N * nd, self.n_w, rows, cols), 1.0)
 
     def solver(self, print_level: int = 0, max_iterations: int | None = None, warm_start: bool = False,
-               projected: bool = False, polish: bool = False) -> Any:
+               projected: bool = False, polish: float | None = None) -> Any:
         """The IPOPT solver (built once per print level, iteration limit and kind; default the settings').
 
         ``warm_start``: for a homotopy stage that only starts the next one, converged at
@@ -391,7 +396,8 @@ class Transcription:
         start, and driving the barrier further down there only spends iterations (and, near a lock-up
         boundary, can throw a nearly converged stage into restoration).
         ``projected``: on :attr:`hess_projected` (the exact Hessian where there is none).
-        ``polish``: from a nearly converged point and all its multipliers (:data:`POLISH`)."""
+        ``polish``: from a nearly converged point and all its multipliers (:data:`POLISH`), at this
+        initial barrier (:data:`POLISH_BARRIERS`)."""
         projected = projected and self.hess_projected is not None
         key = (print_level, max_iterations, warm_start, projected, polish)
         if key not in self.solvers:
@@ -401,8 +407,8 @@ class Transcription:
             if warm_start:
                 ipopt |= {"tol": WARM_START_TOL, "compl_inf_tol": WARM_START_TOL,
                           "constr_viol_tol": WARM_START_GAP}
-            if polish:
-                ipopt |= POLISH
+            if polish is not None:
+                ipopt |= POLISH | {"mu_init": polish}
             hess = {"hess_lag": self.hess_projected} if projected else {}
             self.solvers[key] = ca.nlpsol("reconstruction", "ipopt", self.nlp, {**self.opts, **hess, "ipopt": ipopt})
         return self.solvers[key]
