@@ -145,6 +145,7 @@ def reconstruction_report(rec: object) -> str:
 def _reconstruct(args: argparse.Namespace) -> int:
     from .outputs import check_out_dir, check_out_file
     from .reconstruction import load_case, reconstruct
+    from .reconstruction.transcription import POLISH_BARRIERS
     from .writers import write_reconstruction
 
     check_out_dir(args.out)
@@ -168,9 +169,10 @@ def _reconstruct(args: argparse.Namespace) -> int:
         if not args.quiet and st.get("start", 0) and st["smoothing"] == case.settings.smoothing[0]:
             print("  the first start did not converge: solving again from the second", flush=True)
         if not args.quiet:
-            pre = st.get("approach_iterations", 0)
+            pre, barrier = st.get("approach_iterations", 0), st.get("polish_barrier")
+            again = f", polished again from barrier {barrier:g}" if barrier not in (None, POLISH_BARRIERS[0]) else ""
             print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations"
-                  f"{f' ({pre} projected)' if pre else ''}  objective {st['objective']:.6g}  "
+                  f"{f' ({pre} projected{again})' if pre else ''}  objective {st['objective']:.6g}  "
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)
 
     rec = reconstruct(case, compile=not args.no_compile, verbose=args.verbose, on_stage=stage_line)

@@ -151,18 +151,21 @@ def test_the_polish_tries_each_barrier_from_the_approachs_point_until_one_conver
     # the first converges: the second is never tried
     tx = _FakeTranscription({1e-5: True, 1e-3: True})
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
-    assert tx.calls == [("approach", 0.0), ("polish 1e-05", 1.0)] and before == 40 and st["success"]
+    assert tx.calls == [("approach", 0.0), ("polish 1e-05", 1.0)] and st["success"]
+    assert before == {"approach": 40, "retried": 0, "barrier": 1e-5}
     # the first fails: the second starts from the approach's point too, and the failed one's
     # iterations are counted before it
     tx = _FakeTranscription({1e-5: False, 1e-3: True})
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
     assert tx.calls == [("approach", 0.0), ("polish 1e-05", 1.0), ("polish 0.001", 1.0)]
-    assert before == 240 and st["success"] and float(sol["x"][0]) == 2.0
+    assert before == {"approach": 40, "retried": 200, "barrier": 1e-3}
+    assert st["success"] and float(sol["x"][0]) == 2.0
     # none converges: the last polish's failure is the stage's
     tx = _FakeTranscription({1e-5: False, 1e-3: False})
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
-    assert len(tx.calls) == 3 and before == 240 and not st["success"]
+    assert len(tx.calls) == 3 and before == {"approach": 40, "retried": 200, "barrier": 1e-3} and not st["success"]
     # the approach fails: the exact solve from the stage's own start, no polish
     tx = _FakeTranscription({1e-5: True, 1e-3: True}, approach_success=False)
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
-    assert tx.calls == [("approach", 0.0), ("exact", 0.0)] and before == 40
+    assert tx.calls == [("approach", 0.0), ("exact", 0.0)]
+    assert before == {"approach": 40, "retried": 0, "barrier": None}

@@ -177,7 +177,9 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     solved by IPOPT on the exact Hessian (or Gauss-Newton, by ``reconstruction.hessian``). Where the
     evidence shows loss of control, a second start (a simulated hypothesis or the track's guess, see
     :func:`~.guess.hypothesis_starts`) is solved when the first does not converge to a fit within
-    :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence; where none does, every start again on
+    :data:`~.result.FIT_WARNING_SIGMA` RMS of the evidence, or converges only on its second polish
+    (:data:`~.transcription.POLISH_BARRIERS`: the first lost the approach's point, and the one from
+    the approach's own barrier can settle in another local solution); where none does, every start again on
     the homotopy over all the widths, then on a finer one (:func:`schedules`); the converged attempt
     that fits best is kept. The solution is replayed through the exact model and the mismatch
     reported.
@@ -223,8 +225,10 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         for schedule in schedules(case, moved > 0):
             for start, (guess, C0) in enumerate(starts):
                 attempts.append(_homotopy(tx, case, guess, C0, verbose, on_stage, start, schedule, memo))
-                ok = _fits(tx, attempts[-1])
-                if ok:
+                fit = _fits(tx, attempts[-1])
+                ok = ok or fit
+                # a fit whose first polish failed may be a poorer local solution: the next start too
+                if fit and attempts[-1][0][-1]["polish_barrier"] in (None, POLISH_BARRIERS[0]):
                     break
             if ok:
                 break
@@ -329,7 +333,7 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         key = (start, eps, last) if w is None else None  # a first stage from the start itself
         if memo is not None and key in memo:  # solved before, on another homotopy: the same result
             record, w, lam_g, lam_x = memo[key]
-            stages.append(record | {"iterations": 0, "approach_iterations": 0})
+            stages.append(record | {"iterations": 0, "approach_iterations": 0, "polish_barrier": None})
         else:
             start_w = (w0 if w is None else w) / scale
             kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
@@ -337,12 +341,13 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
             if lam_g is not None:
                 kw |= {"lam_g0": lam_g, "lam_x0": lam_x}
             projected = rec.approach == "projected" and tx.hess_projected is not None and (last or warm_projected)
-            sol, st, approach = _solve_stage(tx, kw, level, stage_limit, last, projected)
+            sol, st, before = _solve_stage(tx, kw, level, stage_limit, last, projected)
             w = np.asarray(sol["x"]).ravel() * scale
             lam_g, lam_x = sol["lam_g"], sol["lam_x"]
             g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
             stages.append({"smoothing": eps, "status": st["return_status"],
-                           "iterations": approach + int(st["iter_count"]), "approach_iterations": approach,
+                           "iterations": before["approach"] + before["retried"] + int(st["iter_count"]),
+                           "approach_iterations": before["approach"], "polish_barrier": before["barrier"],
                            "success": bool(st["success"]), "objective": float(sol["f"]),
                            "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
             if memo is not None and key is not None:
@@ -364,32 +369,34 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
 
 
 def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, last: bool, projected: bool
-                 ) -> tuple[dict, dict, int]:
-    """One homotopy stage from ``kw``: its solution, IPOPT's stats and the iterations that came before
-    (a projected approach, polishes that did not converge; counted apart from the stats').
+                 ) -> tuple[dict, dict, dict]:
+    """One homotopy stage from ``kw``: its solution, IPOPT's stats and what came before them: the
+    iterations of a projected approach (``approach``) and of polishes that did not converge
+    (``retried``), and the barrier the stats' polish started from (``barrier``, None without one).
 
     With ``projected`` (``reconstruction.approach = 'projected'``), IPOPT first runs on the projected
     Hessian to the warm-start tolerances. A warm-start stage that converges so is done; the last stage
     is then polished on the exact Hessian from that point and its multipliers, from each barrier of
     :data:`~.transcription.POLISH_BARRIERS` in turn until one converges. Where the projected run does
     not converge, the stage is solved on the exact Hessian from ``kw``'s own start."""
-    before = 0
+    before: dict[str, Any] = {"approach": 0, "retried": 0, "barrier": None}
     if projected:
         pre = tx.solver(level, limit, warm_start=True, projected=True)
         sol = pre(**kw)
         st = pre.stats()
         ok = bool(st["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
         if ok and not last:
-            return sol, st, 0
-        before = int(st["iter_count"])
+            return sol, st, before
+        before["approach"] = int(st["iter_count"])
         if ok:
             at = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
             for k, barrier in enumerate(POLISH_BARRIERS):
                 solver = tx.solver(level, polish=barrier)
                 sol, st = solver(**at), solver.stats()
+                before["barrier"] = barrier
                 if st["success"] or k == len(POLISH_BARRIERS) - 1:
                     return sol, st, before
-                before += int(st["iter_count"])
+                before["retried"] += int(st["iter_count"])
     solver = tx.solver(level, None if last else limit, warm_start=not last)
     return solver(**kw), solver.stats(), before
 
