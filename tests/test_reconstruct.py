@@ -321,16 +321,20 @@ class _Failing:
 
 
 def _last_stage_fails(monkeypatch, times: int) -> None:
-    """The last smoothing stage's solver fails its first ``times`` solves."""
+    """The last smoothing stage's exact solves fail in its first ``times`` solves (a polish tried again
+    from a larger barrier fails with the one before it)."""
     from edsvs_opt.reconstruction import solve as solve_mod
+    from edsvs_opt.reconstruction.transcription import POLISH_BARRIERS
 
-    real, calls = solve_mod.Transcription.solver, []
+    real, calls, failing = solve_mod.Transcription.solver, [], [False]
 
-    def solver(self, print_level=0, max_iterations=None, warm_start=False, **kw):
-        s = real(self, print_level, max_iterations, warm_start, **kw)
+    def solver(self, print_level=0, max_iterations=None, warm_start=False, polish=None, **kw):
+        s = real(self, print_level, max_iterations, warm_start, polish=polish, **kw)
         if max_iterations is None:  # the last stage's (exact) solver
-            calls.append(1)
-            return _Failing(s) if len(calls) <= times else s
+            if polish in (None, POLISH_BARRIERS[0]):  # a stage's first exact solve
+                calls.append(1)
+                failing[0] = len(calls) <= times
+            return _Failing(s) if failing[0] else s
         return s
 
     monkeypatch.setattr(solve_mod.Transcription, "solver", solver)

@@ -252,6 +252,9 @@ def test_cli_failed_solve_exits_3_with_diagnostics(tmp_path, capfd):
     s = json.loads((out_dir / "summary.json").read_text())
     assert s["status"] == "failed"
     assert any("did not settle in 2 iterations" in m for m in s["messages"]), s["messages"]
+    # the approach converged in its limit, and the polish from 1e-5 failed before the one from 1e-3
+    assert s["stages"][-1]["polish_barrier"] == 1e-3
+    assert any("and 2 of a polish from a smaller barrier" in m for m in s["messages"]), s["messages"]
     assert "did not settle" in out  # the printed report carries the messages too
 
 

@@ -49,9 +49,12 @@ def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray
     scales, the first ``len(STATES)`` of ``scale``)."""
     last = stages[-1]
     status, eps = last["status"], last["smoothing"]
-    pre = last.get("approach_iterations", 0)
-    n = last["iterations"] - pre  # the exact solve's, which max_iterations limits
-    after = f" (after {pre} on the projected Hessian)" if pre else ""
+    pre, retried = last.get("approach_iterations", 0), last.get("retried_iterations", 0)
+    n = last["iterations"] - pre - retried  # the exact solve's, which max_iterations limits
+    after = f" (after {pre} on the projected Hessian" if pre else ""
+    if retried:
+        after += f" and {retried} of a polish from a smaller barrier"
+    after += ")" if pre else ""
     fit = fit_rms_sigma(channels)
     where = f"the last iterate fits the evidence to {fit:.2g} sigma RMS (initial speed {speed_mps:.2f} m/s = " \
             f"{speed_mps / 0.44704:.1f} mph, no interval)"

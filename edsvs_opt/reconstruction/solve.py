@@ -333,7 +333,8 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
         key = (start, eps, last) if w is None else None  # a first stage from the start itself
         if memo is not None and key in memo:  # solved before, on another homotopy: the same result
             record, w, lam_g, lam_x = memo[key]
-            stages.append(record | {"iterations": 0, "approach_iterations": 0, "polish_barrier": None})
+            stages.append(record | {"iterations": 0, "approach_iterations": 0, "retried_iterations": 0,
+                                    "polish_barrier": None})
         else:
             start_w = (w0 if w is None else w) / scale
             kw: dict[str, Any] = {"x0": start_w, "p": params, "lbx": lbw / scale, "ubx": ubw / scale, "lbg": lbg,
@@ -347,7 +348,8 @@ def _homotopy(tx: Transcription, case: Case, guess: dict[str, np.ndarray], C0: n
             g = np.asarray(sol["g"]).ravel()[:tx.n_gap]
             stages.append({"smoothing": eps, "status": st["return_status"],
                            "iterations": before["approach"] + before["retried"] + int(st["iter_count"]),
-                           "approach_iterations": before["approach"], "polish_barrier": before["barrier"],
+                           "approach_iterations": before["approach"], "retried_iterations": before["retried"],
+                           "polish_barrier": before["barrier"],
                            "success": bool(st["success"]), "objective": float(sol["f"]),
                            "max_gap": float(np.max(np.abs(g))) if g.size else 0.0, "start": start})
             if memo is not None and key is not None:
