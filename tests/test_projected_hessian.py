@@ -164,8 +164,17 @@ def test_the_polish_tries_each_barrier_from_the_approachs_point_until_one_conver
     tx = _FakeTranscription({1e-5: False, 1e-3: False})
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
     assert len(tx.calls) == 3 and before == {"approach": 40, "retried": 200, "barrier": 1e-3} and not st["success"]
-    # the approach fails: the exact solve from the stage's own start, no polish
+    # the approach does not settle: its last iterate is polished from the approach's own barrier
     tx = _FakeTranscription({1e-5: True, 1e-3: True}, approach_success=False)
     sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert tx.calls == [("approach", 0.0), ("polish 0.001", 1.0)] and st["success"]
+    assert before == {"approach": 40, "retried": 0, "barrier": 1e-3}
+    # and where that polish fails too, the exact solve from the stage's own start
+    tx = _FakeTranscription({1e-5: True, 1e-3: False}, approach_success=False)
+    sol, st, before = _solve_stage(tx, kw, 0, 200, True, True)
+    assert tx.calls == [("approach", 0.0), ("polish 0.001", 1.0), ("exact", 0.0)]
+    assert before == {"approach": 40, "retried": 200, "barrier": None}
+    # a warm-up stage (not the last) that does not settle projected: the exact warm-up solve, no polish
+    tx = _FakeTranscription({1e-5: True, 1e-3: True}, approach_success=False)
+    sol, st, before = _solve_stage(tx, kw, 0, 200, False, True)
     assert tx.calls == [("approach", 0.0), ("exact", 0.0)]
-    assert before == {"approach": 40, "retried": 0, "barrier": None}

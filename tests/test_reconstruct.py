@@ -234,7 +234,8 @@ def test_failed_solve_returns_diagnostics_in_physics_words(truth):
     assert not rec.success
     text = " ".join(rec.messages)
     assert "IPOPT did not settle in 2 iterations" in text and "fits the evidence to" in text
-    assert "(after 2 on the projected Hessian)" in text  # the last stage's approach, then its exact solve
+    # the last stage's approach, the polish of its last iterate, then its exact solve from the start
+    assert "(after 2 on the projected Hessian and 2 in polishes that did not converge)" in text
     assert "no interval" in text
     assert "cannot join" not in text  # the iteration limit, not an infeasible problem
     open_gap = float(np.max(np.abs(rec.gaps))) > 1e-4

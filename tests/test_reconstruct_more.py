@@ -254,7 +254,7 @@ def test_cli_failed_solve_exits_3_with_diagnostics(tmp_path, capfd):
     assert any("did not settle in 2 iterations" in m for m in s["messages"]), s["messages"]
     # the approach converged in its limit, and the polish from 1e-5 failed before the one from 1e-3
     assert s["stages"][-1]["polish_barrier"] == 1e-3
-    assert any("and 2 of a polish from a smaller barrier" in m for m in s["messages"]), s["messages"]
+    assert any("and 2 in polishes that did not converge" in m for m in s["messages"]), s["messages"]
     assert "did not settle" in out  # the printed report carries the messages too
 
 

@@ -53,7 +53,7 @@ def failure_messages(problem: Any, tx: Any, stages: list[dict], gaps: np.ndarray
     n = last["iterations"] - pre - retried  # the exact solve's, which max_iterations limits
     after = f" (after {pre} on the projected Hessian" if pre else ""
     if retried:
-        after += f" and {retried} of a polish from a smaller barrier"
+        after += f" and {retried} in polishes that did not converge"
     after += ")" if pre else ""
     fit = fit_rms_sigma(channels)
     where = f"the last iterate fits the evidence to {fit:.2g} sigma RMS (initial speed {speed_mps:.2f} m/s = " \

@@ -380,7 +380,9 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
     Hessian to the warm-start tolerances. A warm-start stage that converges so is done; the last stage
     is then polished on the exact Hessian from that point and its multipliers, from each barrier of
     :data:`~.transcription.POLISH_BARRIERS` in turn until one converges. Where the projected run does
-    not converge, the stage is solved on the exact Hessian from ``kw``'s own start."""
+    not converge, its last iterate is polished from the approach's own barrier (the last of
+    ``POLISH_BARRIERS``), and where that does not converge either, the stage is solved on the exact
+    Hessian from ``kw``'s own start."""
     before: dict[str, Any] = {"approach": 0, "retried": 0, "barrier": None}
     if projected:
         pre = tx.solver(level, limit, warm_start=True, projected=True)
@@ -390,15 +392,18 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
         if ok and not last:
             return sol, st, before
         before["approach"] = int(st["iter_count"])
-        if ok:
+        if last and np.all(np.isfinite(np.asarray(sol["x"]))):
             at = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
-            for k, barrier in enumerate(POLISH_BARRIERS):
+            # from an approach that did not settle (cycling near its solution), at its own barrier only
+            barriers = POLISH_BARRIERS if ok else POLISH_BARRIERS[-1:]
+            for k, barrier in enumerate(barriers):
                 solver = tx.solver(level, polish=barrier)
-                sol, st = solver(**at), solver.stats()
+                polished, pst = solver(**at), solver.stats()
                 before["barrier"] = barrier
-                if st["success"] or k == len(POLISH_BARRIERS) - 1:
-                    return sol, st, before
-                before["retried"] += int(st["iter_count"])
+                if pst["success"] or (ok and k == len(barriers) - 1):
+                    return polished, pst, before
+                before["retried"] += int(pst["iter_count"])
+            before["barrier"] = None
     solver = tx.solver(level, None if last else limit, warm_start=not last)
     return solver(**kw), solver.stats(), before
 
