@@ -145,7 +145,6 @@ def reconstruction_report(rec: object) -> str:
 def _reconstruct(args: argparse.Namespace) -> int:
     from .outputs import check_out_dir, check_out_file
     from .reconstruction import load_case, reconstruct
-    from .reconstruction.transcription import POLISH_BARRIERS
     from .writers import write_reconstruction
 
     check_out_dir(args.out)
@@ -169,8 +168,8 @@ def _reconstruct(args: argparse.Namespace) -> int:
         if not args.quiet and st.get("start", 0) and st["smoothing"] == case.settings.smoothing[0]:
             print("  the first start did not converge: solving again from the second", flush=True)
         if not args.quiet:
-            pre, barrier = st.get("approach_iterations", 0), st.get("polish_barrier")
-            again = f", polished again from barrier {barrier:g}" if barrier not in (None, POLISH_BARRIERS[0]) else ""
+            pre, retried = st.get("approach_iterations", 0), st.get("retried_iterations", 0)
+            again = f", {retried} in polishes that did not converge" if retried else ""
             print(f"  smoothing {st['smoothing']:<6g} {st['iterations']:4d} iterations"
                   f"{f' ({pre} projected{again})' if pre else ''}  objective {st['objective']:.6g}  "
                   f"largest gap {st['max_gap']:.1e}  {st['status']}", flush=True)

@@ -334,3 +334,11 @@ def test_front_bumper_track_gives_the_same_initial_speed_as_the_cg_track_2cm(tru
 
 def test_front_bumper_track_gives_the_same_initial_speed_as_the_cg_track(truth):
     _check_bumper(truth, _problem(truth, intervals=40))  # 40 intervals: a third of the time
+
+
+def test_cli_stage_line_counts_the_projected_approach_and_polishes_that_did_not_converge(tmp_path, capfd):
+    code, out, _ = _run(["reconstruct", _failing_copy(tmp_path), "--out", tmp_path / "out", "--no-plot"], capfd)
+    assert code == 3
+    # two iterations allowed: the approach's, then the polish from 1e-5 fails before the one from 1e-3
+    line = [ln for ln in out.splitlines() if ln.startswith("  smoothing ")][-1]
+    assert "projected, 2 in polishes that did not converge)" in line, out

@@ -388,11 +388,12 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
         pre = tx.solver(level, limit, warm_start=True, projected=True)
         sol = pre(**kw)
         st = pre.stats()
-        ok = bool(st["success"]) and bool(np.all(np.isfinite(np.asarray(sol["x"]))))
+        finite = bool(np.all(np.isfinite(np.asarray(sol["x"]))))
+        ok = bool(st["success"]) and finite
         if ok and not last:
             return sol, st, before
         before["approach"] = int(st["iter_count"])
-        if last and np.all(np.isfinite(np.asarray(sol["x"]))):
+        if last and finite:
             at = kw | {"x0": sol["x"], "lam_g0": sol["lam_g"], "lam_x0": sol["lam_x"]}
             # from an approach that did not settle (cycling near its solution), at its own barrier only
             barriers = POLISH_BARRIERS if ok else POLISH_BARRIERS[-1:]
