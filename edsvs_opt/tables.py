@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import casadi as ca
+
 from .ops import Exact
 
 
@@ -38,4 +40,24 @@ def lerp_table(ops: Exact, x: Any, xs: Sequence[Any], ys: Sequence[Any], nonnega
     for i, (xi, k) in enumerate(zip(xs, slopes)):
         y = y + (k - k_prev) * ((x - xi) if nonnegative and i == 0 else ops.max(x - xi, 0.0))
         k_prev = k
+    return y
+
+
+def lerp_column(ops: Exact, x: Any, xs: Any, ys: Any) -> Any:
+    """:func:`lerp_table` through the ``n`` points of the columns ``xs`` and ``ys`` (CasADi symbols),
+    built with vector operations: every hinge and slope is the same operation as in
+    :func:`lerp_table`, and the hinges are summed in the same order, so the two round alike; only the
+    graph is built in a handful of calls instead of about ten per point.
+    """
+    n = xs.numel()
+    if ys.numel() != n or n == 0:
+        raise ValueError(f"table needs equal, non-zero lengths, got {n} and {ys.numel()}")
+    if n == 1:
+        return ys[0]
+    k = ca.diff(ys) / ca.diff(xs)
+    dk = ca.vertcat(k[0], ca.diff(k), -k[k.numel() - 1])
+    terms = dk * ops.max(x - xs, 0.0)
+    y = ys[0]
+    for i in range(n):
+        y = y + terms[i]
     return y

@@ -1,11 +1,12 @@
-"""lerp_table (tables.py) against numpy.interp, which also holds the end values outside the table."""
+"""lerp_table (tables.py) against numpy.interp, which also holds the end values outside the table; lerp_column
+against lerp_table."""
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from edsvs_opt.ops import EXACT
-from edsvs_opt.tables import lerp_table
+from edsvs_opt.ops import EXACT, Smooth
+from edsvs_opt.tables import lerp_column, lerp_table
 
 
 def lerp(x, xs, ys):
@@ -54,3 +55,24 @@ def test_mismatched_lengths_rejected():
         lerp_table(EXACT, 0.0, [0.0, 1.0], [1.0])
     with pytest.raises(ValueError):
         lerp_table(EXACT, 0.0, [], [])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 9, 40])
+@pytest.mark.parametrize("smooth", [False, True])
+def test_column_form_rounds_as_the_table(n, smooth):
+    # the vector-built sum of hinges: the same operations in the same order, so equal to the last bit
+    ops = Smooth(0.004) if smooth else EXACT
+    x, xs, ys = ca.SX.sym("x"), ca.SX.sym("xs", n), ca.SX.sym("ys", n)
+    a = ca.Function("a", [x, xs, ys], [lerp_table(ops, x, [xs[i] for i in range(n)], [ys[i] for i in range(n)])])
+    b = ca.Function("b", [x, xs, ys], [lerp_column(ops, x, xs, ys)])
+    rng = np.random.default_rng(n)
+    for _ in range(100):
+        tx, ty, q = np.sort(rng.uniform(-1.0, 3.0, n)), rng.normal(size=n), rng.uniform(-1.5, 3.5)
+        assert float(b(q, tx, ty)) == float(a(q, tx, ty))
+    assert float(b(0.5, np.linspace(0.0, 1.0, n), np.linspace(0.0, 1.0, n))) == pytest.approx(
+        0.5 if n > 1 else 0.0, abs=0.01 if smooth else 1e-12)
+
+
+def test_column_form_mismatched_lengths_rejected():
+    with pytest.raises(ValueError, match="equal, non-zero lengths, got 2 and 1"):
+        lerp_column(EXACT, 0.0, ca.DM([0.0, 1.0]), ca.DM([1.0]))

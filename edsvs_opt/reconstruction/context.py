@@ -16,7 +16,7 @@ import numpy as np
 
 from ..layout import STATES, WHEELS
 from ..ops import EXACT, Smooth
-from ..tables import lerp_table
+from ..tables import lerp_column
 
 IX = {f: STATES.index(f) for f in STATES.fields}
 
@@ -49,11 +49,12 @@ def point_speed(m: Any, u: Any, v: Any, r: Any, offset: tuple[float, float]) -> 
     return m.sqrt((u - r * b) ** 2 + (v + r * a) ** 2 + SPEED_FLOOR_MPS**2)
 
 
-def cumulative_trapezoid(values: list, dt: float) -> list:
-    """Running integral of ``values`` sampled every ``dt`` (trapezoids), from 0."""
+def cumulative_trapezoid(values: ca.SX, dt: float) -> list:
+    """Running integral of the column ``values`` sampled every ``dt`` (trapezoids), from 0."""
+    steps = 0.5 * dt * (values[:-1] + values[1:])
     out = [0.0 * values[0]]
-    for k in range(1, len(values)):
-        out.append(out[-1] + 0.5 * dt * (values[k - 1] + values[k]))
+    for k in range(values.numel() - 1):
+        out.append(out[-1] + steps[k])
     return out
 
 
@@ -64,13 +65,22 @@ def _length_function(i0: int, n: int, dt: float, offset: tuple[float, float], ma
     number ``i0`` (an SX Function: the NLP calls it, CasADi differentiates it cheaply)."""
     F, u, v, r = (ca.SX.sym(k, n) for k in ("F", "u", "v", "r"))
     lo, hi = ca.SX.sym("lo"), ca.SX.sym("hi")
-    speed = point_speed(ca, u, v, r, offset)
-    g = [(F[k] if marked else 1 - F[k]) * speed[k] for k in range(n)]
-    C = cumulative_trapezoid(g, dt)
-    t = list((i0 + np.arange(n)) * dt)
+    g = (F if marked else 1 - F) * point_speed(ca, u, v, r, offset)
+    C = ca.vertcat(*cumulative_trapezoid(g, dt))
+    t = ca.DM((i0 + np.arange(n)) * dt)
     ops = Smooth(FREE_TIME_WIDTH * dt)
-    return ca.Function("mark_length", [F, u, v, r, lo, hi], [lerp_table(ops, hi, t, C) - lerp_table(ops, lo, t, C)],
+    return ca.Function("mark_length", [F, u, v, r, lo, hi], [lerp_column(ops, hi, t, C) - lerp_column(ops, lo, t, C)],
                        ["F", "u", "v", "r", "lo", "hi"], ["length"])
+
+
+@lru_cache(maxsize=None)
+def _lerp_function(n: int, width: float) -> ca.Function:
+    """``lerp(t, at, vals)``: :func:`~edsvs_opt.tables.lerp_table` through ``n`` points, its hinges
+    rounded over ``width`` (s; 0: exact), as one SX Function. The NLP calls it once per free time,
+    where the same sum of hinges written in MX would add about ten graph nodes per grid point."""
+    t, at, vals = ca.SX.sym("t"), ca.SX.sym("at", n), ca.SX.sym("vals", n)
+    y = lerp_column(Smooth(width) if width > 0 else EXACT, t, at, vals)
+    return ca.Function("lerp", [t, at, vals], [y], ["t", "at", "vals"], ["y"])
 
 
 def node_rates(m: Any, row: Any, h: float, n: int) -> list:
@@ -178,14 +188,14 @@ class NodeContext:
         first interval's line (a node at ``-before_s``)."""
         row = self._row(q)
         h = float(self.nodes[1] - self.nodes[0])
-        ops = Smooth(FREE_TIME_WIDTH * h) if smooth else EXACT
+        width = FREE_TIME_WIDTH * h if smooth else 0.0
         out = []
         for i in range(times.numel()):
             k0, k1 = windows[i] if windows is not None else (0, len(self.nodes) - 1)
-            at, vals = list(self.nodes[k0:k1 + 1]), [row[k] for k in range(k0, k1 + 1)]
+            at, vals = self.nodes[k0:k1 + 1], row[0, k0:k1 + 1].T
             if k0 == 0 and before_s > 0:
-                at, vals = [-before_s] + at, [row[0] - before_s / h * (row[1] - row[0])] + vals
-            out.append(lerp_table(ops, times[i], at, vals))
+                at, vals = np.r_[-before_s, at], ca.vertcat(row[0] - before_s / h * (row[1] - row[0]), vals)
+            out.append(_lerp_function(len(at), width)(times[i], at, vals))
         return ca.vertcat(*out)
 
     def mark_length(self, wheel: str, offset: tuple[float, float], lo: Any, hi: Any, window: tuple[float, float],
