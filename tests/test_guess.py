@@ -157,16 +157,14 @@ def test_without_a_track_the_skid_mark_start_finds_the_lock_and_the_speed():
     assert nodes[np.argmax(brake > 0.5)] == pytest.approx(1.26, abs=0.15)
 
 
-def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
-    """A spin's run surveyed as yaw marks of two wheels and the rest pose, then run again from a start
-    3 m and 20 deg off: the alignment (nearest points, weighted Kabsch) moves that start back onto the
-    truth's (a level road: a rigid motion of the run is a run)."""
+def _spin_scene(seed: int = 3):
+    """A spin's run surveyed as yaw marks of two wheels and the rest pose: the case, the truth and the
+    simulation settings of the run."""
     from edsvs_opt.reconstruction.evidence import Evidence, RestPosition, TireMark
-    from edsvs_opt.reconstruction.guess import _aligned
     from edsvs_opt.simulate import simulate
 
-    twin = make_case("spin_to_rest", 3)
-    case, truth = twin.case, twin.truth.initial
+    twin = make_case("spin_to_rest", seed)
+    case = twin.case
     sim = replace(case.simulation, end_time_s=case.settings.horizon_s, output_interval_s=case.simulation.timestep_s)
     res = simulate(replace(twin.truth, simulation=sim))
     marks = []
@@ -174,9 +172,41 @@ def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
         poly = max(res.tire_marks[w], key=len)
         marks.append(TireMark(poly[::5, 1], poly[::5, 2], 0.05, w, "yaw", f"mark_{w}"))
     rest = RestPosition(float(res.state("x_m")[-1]), float(res.state("y_m")[-1]))
-    case = replace(case, evidence=Evidence((rest, *marks)))
+    return replace(case, evidence=Evidence((rest, *marks))), twin.truth, sim
+
+
+def test_the_alignment_jacobian_matches_central_differences():
+    """The distances' gradient (unit vector times the nearest point's rigid motion) and the rest's,
+    against central differences of the residuals, away from the fit (a start 2 m and 10 deg off)."""
+    from edsvs_opt.reconstruction.guess import _alignment_residuals
+    from edsvs_opt.simulate import simulate
+
+    case, truth, sim = _spin_scene()
+    off = replace(truth.initial, x_m=truth.initial.x_m + 2.0, heading_rad=truth.initial.heading_rad + 0.17)
+    residuals, jacobian = _alignment_residuals(case, simulate(replace(truth, initial=off, simulation=sim)), off)
+    for v in (np.zeros(3), np.array([-0.15, -1.8, 0.3])):
+        J = jacobian(v)
+        fd = np.column_stack([(residuals(v + h * e) - residuals(v - h * e)) / (2 * h)
+                              for e, h in zip(np.eye(3), (1e-6, 1e-5, 1e-5))])
+        assert J.shape == (len(residuals(v)), 3)
+        # per row, against its largest entry (the turn's, a lever of tens of metres): the nearest point's
+        # own slide along the path, left out, is of second order
+        rel = np.abs(J - fd).max(axis=1) / np.abs(fd).max(axis=1)
+        assert rel.max() < 1e-3, rel.max()
+
+
+def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
+    """A spin's run surveyed as yaw marks of two wheels and the rest pose, then run again from a start
+    3 m and 20 deg off: the alignment (Levenberg-Marquardt on the points' distances to the moved wheel
+    paths and the rest) moves that start back onto the truth's (a level road: a rigid motion of the
+    run is a run)."""
+    from edsvs_opt.reconstruction.guess import _aligned
+    from edsvs_opt.simulate import simulate
+
+    case, twin_truth, sim = _spin_scene()
+    truth = twin_truth.initial
     off = replace(truth, x_m=truth.x_m + 3.0, y_m=truth.y_m - 1.0, heading_rad=truth.heading_rad + math.radians(20))
-    back = _aligned(case, simulate(replace(twin.truth, initial=off, simulation=sim)), off)
+    back = _aligned(case, simulate(replace(twin_truth, initial=off, simulation=sim)), off)
     assert math.hypot(back.x_m - truth.x_m, back.y_m - truth.y_m) < 0.1
     assert abs(math.degrees(back.heading_rad - truth.heading_rad)) < 0.2
 

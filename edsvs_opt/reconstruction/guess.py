@@ -156,26 +156,30 @@ def _fitted_start(case: Case, init: Any, sim: Any) -> Any:
 
 
 def _levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray | None], v: np.ndarray, scales: np.ndarray,
-                         iterations: int) -> np.ndarray:
-    """Levenberg-Marquardt on the coordinates of nonzero ``scales`` (in those units), the Jacobian by
-    forward differences of a twentieth of a scale; ``residuals`` None where a point is out of reach.
-    Stops when a step no longer lowers the sum of squares by a thousandth."""
+                         iterations: int, jacobian: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """Levenberg-Marquardt on the coordinates of nonzero ``scales`` (in those units), the Jacobian
+    ``jacobian(v)`` (rows of ``residuals``, a column per coordinate of ``v``) or by forward differences
+    of a twentieth of a scale; ``residuals`` None where a point is out of reach. Stops when a step no
+    longer lowers the sum of squares by a thousandth."""
     free = np.flatnonzero(scales > 0)
     r = residuals(v)
     if r is None or not np.all(np.isfinite(r)):
         return v
     f, lam = float(r @ r), 1e-3
     for _ in range(iterations):
-        cols = []
-        for k in free:
-            h = 0.05 * scales[k]
-            vk = v.copy()
-            vk[k] += h
-            rk = residuals(vk)
-            if rk is None or rk.shape != r.shape:
-                return v
-            cols.append((rk - r) / (h / scales[k]))
-        J = np.column_stack(cols)
+        if jacobian is not None:
+            J = jacobian(v)[:, free] * scales[free]
+        else:
+            cols = []
+            for k in free:
+                h = 0.05 * scales[k]
+                vk = v.copy()
+                vk[k] += h
+                rk = residuals(vk)
+                if rk is None or rk.shape != r.shape:
+                    return v
+                cols.append((rk - r) / (h / scales[k]))
+            J = np.column_stack(cols)
         A, g = J.T @ J, J.T @ r
         while lam < 1e8:
             step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
@@ -397,9 +401,22 @@ ALIGN_SCALES = (math.radians(5.0), 2.0, 2.0)
 def _aligned(case: Case, res: Any, init: Any) -> Any:
     """``init`` turned about its own position and moved (a rigid motion of the road plane) so that its
     run ``res`` lies over the surveyed marks and the rest position: a least-squares fit
-    (:func:`_levenberg_marquardt`) of each survey point against its nearest point of the moved wheel
-    path, and of the moved run's end against the rest; exact on a level road, where a moved run is
-    the run from the moved start. No exact run is repeated."""
+    (:func:`_levenberg_marquardt`) of each survey point's distance to the moved wheel path, and of the
+    moved run's end against the rest (:func:`_alignment_residuals`); exact on a level road, where a
+    moved run is the run from the moved start. No exact run is repeated."""
+    fit = _alignment_residuals(case, res, init)
+    if fit is None:
+        return init
+    v = _levenberg_marquardt(fit[0], np.zeros(3), np.array(ALIGN_SCALES), START_ITERATIONS, fit[1])
+    return replace(init, x_m=float(init.x_m + v[1]), y_m=float(init.y_m + v[2]),
+                   heading_rad=float(init.heading_rad + v[0]))
+
+
+def _alignment_residuals(case: Case, res: Any, init: Any
+                         ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]] | None:
+    """The residuals of :func:`_aligned` as a function of the motion ``v`` (turn about the start, rad;
+    shift, m) and their Jacobian (a column per coordinate of ``v``); None where the scene has no marks
+    and no rest position."""
     from .evidence import RestPosition, TireMark, body_point
     from .evidence.marks import nearest_on_polyline
 
@@ -421,22 +438,39 @@ def _aligned(case: Case, res: Any, init: Any) -> Any:
             return x0 + c * dx + s * dy, y0 - s * dx + c * dy
         return x0 + v[1] + c * (x - x0) - s * (y - y0), y0 + v[2] + s * (x - x0) + c * (y - y0)
 
+    def turned(v: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """d(moved points px, py)/dv: rows x then y, a column per coordinate of v."""
+        one, zero = np.ones_like(px), np.zeros_like(px)
+        return np.stack([np.stack([-(py - y0 - v[2]), one, zero], axis=-1),
+                         np.stack([px - x0 - v[1], zero, one], axis=-1)])
+
+    last: dict[str, np.ndarray] = {}
+
     def residuals(v: np.ndarray) -> np.ndarray:
-        # the moved path's nearest point to a survey point is the moved nearest point to the point taken back
-        out = []
+        # per survey point its distance to the moved path, whose nearest point is the moved nearest point
+        # to the survey point taken back; the distance's gradient is the unit vector to it times the
+        # motion of that point (the nearest point's own move along the path is of second order)
+        out, rows = [], []
         for m, path in zip(marks, paths):
             tj, _ = nearest_on_polyline(*path, *moved(v, m.x_m, m.y_m, back=True))
             px, py = moved(v, *body_point(NUMPY, *run.pose(tj), m.wheel_offset_m))
-            out += [(px - m.x_m) / m.sigma_m, (py - m.y_m) / m.sigma_m]
+            d = np.hypot(px - m.x_m, py - m.y_m)
+            e = np.stack([px - m.x_m, py - m.y_m]) / np.maximum(d, 1e-12)
+            out.append(d / m.sigma_m)
+            rows.append(np.einsum("in,ink->nk", e, turned(v, px, py)) / m.sigma_m)
         if rest is not None:
             xe, ye = moved(v, X[-1:], Y[-1:])
             out += [(xe - rest.x_m) / rest.sigma_position_m, (ye - rest.y_m) / rest.sigma_position_m]
-        return np.concatenate(out) if out else np.zeros(0)
+            rows += list(turned(v, xe, ye) / rest.sigma_position_m)
+        last["v"], last["J"] = v.copy(), np.concatenate(rows)
+        return np.concatenate(out)
 
-    if not marks and rest is None:
-        return init
-    v = _levenberg_marquardt(residuals, np.zeros(3), np.array(ALIGN_SCALES), START_ITERATIONS)
-    return replace(init, x_m=float(x0 + v[1]), y_m=float(y0 + v[2]), heading_rad=float(init.heading_rad + v[0]))
+    def jacobian(v: np.ndarray) -> np.ndarray:
+        if "v" not in last or not np.array_equal(last["v"], v):
+            residuals(v)
+        return last["J"]
+
+    return (residuals, jacobian) if marks or rest is not None else None
 
 
 HYPOTHESIS_REFINED = 3
