@@ -37,6 +37,23 @@ OUTPUT_BLOCK = 100
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
+GCC_PASSES_OFF = ("-fno-tree-dse", "-fno-dse", "-fno-tree-pta", "-fno-tree-fre", "-fno-tree-ccp", "-fno-tree-forwprop",
+                  "-fno-tree-dominator-opts", "-fno-forward-propagate", "-fno-tree-sra", "-fno-tree-copy-prop",
+                  "-fno-tree-bit-ccp", "-fno-tree-sink", "-fno-tree-slsr", "-fno-tree-ch", "-fno-ssa-phiopt",
+                  "-fno-guess-branch-probability", "-fno-ipa-pure-const", "-fno-ipa-reference", "-fno-ipa-modref",
+                  "-fno-cprop-registers", "-fno-dce", "-fno-tree-dce")
+"""gcc's -O1 passes that generated straight-line code does not need: CasADi's code has no dead stores,
+no common subexpressions left (``ca.cse``), no pointers to follow and no branches to predict, and
+these passes took a third of the compile of the interval libraries (measured on the EDR-record
+example's three: 28.8 against 19.1 s of a core, the code as fast and every output the same to the
+bit). Given to gcc only, as ``--param`` flags are (:func:`gcc_only`)."""
+
+
+def gcc_only(flag: str) -> bool:
+    """Whether ``flag`` is gcc's own (a ``--param`` or one of :data:`GCC_PASSES_OFF`), left out for
+    another compiler."""
+    return flag.startswith("--param") or flag in GCC_PASSES_OFF
+
 
 def _cse(f: ca.Function) -> ca.Function:
     """The same Function with common subexpressions eliminated (fewer instructions per call); an MX
@@ -163,8 +180,8 @@ def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Functio
     if cc is None:
         warnings.warn("no C compiler found: running the model through CasADi's virtual machine (slower)")
         return [(make(), None) for _, _, make, _ in specs]
-    gcc = bool(target_flags(cc))  # gcc answered for its target: its --param flags apply
-    specs = [(tag, names, make, (*(f for f in cflags if gcc or not f.startswith("--param")), *target_flags(cc)))
+    gcc = bool(target_flags(cc))  # gcc answered for its target: its own flags apply
+    specs = [(tag, names, make, (*(f for f in cflags if gcc or not gcc_only(f)), *target_flags(cc)))
              for tag, names, make, cflags in specs]
     names_ = [_library_name(tag, cc, cflags) for tag, _, _, cflags in specs]
     found = [library_cache.find(n) for n in names_]  # verified against their manifests: never a damaged dlopen

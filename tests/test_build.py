@@ -6,6 +6,7 @@ from __future__ import annotations
 import shutil
 
 import casadi as ca
+import numpy as np
 import pytest
 
 from edsvs_opt import build as build_module
@@ -52,15 +53,37 @@ def test_broken_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch):
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
 @pytest.mark.parametrize("gcc", [True, False])
 def test_gcc_params_reach_gcc_only(cache, monkeypatch, gcc):
-    """A ``--param`` flag (gcc's) is passed where gcc answered for its target, and left out for
-    another compiler, whose other flags are kept."""
+    """gcc's own flags (a ``--param``, the passes left out) are passed where gcc answered for its
+    target, and left out for another compiler, whose other flags are kept."""
     seen: list[list[str]] = []
     monkeypatch.setattr(build_module, "target_flags", lambda cc: ("-march=x",) if gcc else ())
     monkeypatch.setattr(build_module.library_cache, "run_compiler", lambda cmd, cwd: seen.append(cmd) or "stopped")
     with pytest.warns(UserWarning, match="compiling the model failed"):
-        compiled("unit_test_param", ["twice"], _make, ("-O1", "--param=ira-max-conflict-table-size=0"))
+        compiled("unit_test_param", ["twice"], _make, ("-O1", "--param=ira-max-conflict-table-size=0",
+                                                       *build_module.GCC_PASSES_OFF))
     (cmd,) = seen
     assert "-O1" in cmd and ("--param=ira-max-conflict-table-size=0" in cmd) == gcc
+    assert all((f in cmd) == gcc for f in build_module.GCC_PASSES_OFF)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+def test_the_passes_left_out_compute_every_output_to_the_bit(cache):
+    """An interval-like straight-line Function (a tire-like saturation chained over sub-steps, its
+    Jacobian): compiled with and without :data:`GCC_PASSES_OFF`, every output the same bits."""
+    x, p = ca.SX.sym("x", 4), ca.SX.sym("p", 3)
+    y = x
+    for _ in range(5):
+        y = y + 0.01 * ca.vertcat(p[0] * ca.sin(p[1] * ca.atan(p[2] * y[1])), ca.fmax(y[0], y[2]) * y[3],
+                                  ca.sqrt(y[0] ** 2 + y[1] ** 2 + 1e-6), ca.tanh(y[2] - y[3]) / (1 + y[0] ** 2))
+    f = ca.Function("f", [x, p], [y, ca.jacobian(y, ca.vertcat(x, p))])
+    base = ("-O1", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+    (a,), _ = compiled("unit_test_passes_on", ["f"], lambda: [f], base)
+    (b,), _ = compiled("unit_test_passes_off", ["f"], lambda: [f], (*base, *build_module.GCC_PASSES_OFF))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        args = (rng.normal(size=4), rng.uniform(0.5, 2.0, 3))
+        for u, v in zip(a(*args), b(*args)):
+            assert np.array_equal(np.asarray(u), np.asarray(v))
 
 
 def test_no_compiler_falls_back_with_a_warning(cache, monkeypatch):

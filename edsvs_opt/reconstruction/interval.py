@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..build import compiled_many
+from ..build import GCC_PASSES_OFF, compiled_many
 from ..integrator import step_function
 from ..layout import INPUTS, STATES, STEP_OUTPUTS, WHEELS
 from ..model import ModelStructure
@@ -146,14 +146,15 @@ def interval_functions(lay: IntervalLayout) -> tuple[ca.Function, ca.Function]:
 
 
 INTERVAL_CFLAGS = ("-O1", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY",
-                   "--param=ira-max-conflict-table-size=0")
+                   "--param=ira-max-conflict-table-size=0", *GCC_PASSES_OFF)
 """The interval's sensitivity and Hessian code is one straight-line function per sub-step, tens of
 thousands of lines long, where gcc's -O2 passes add little: measured on the braking-in-a-turn case
 with EDR (brakes per axle unknown), the interval Jacobian compiles in 3.9 s at -O1 against 35 s at -O2
 and runs as fast (0.124 against 0.126 ms a call). Register allocation is most of what is left, and
 on some of these functions gcc's conflict table makes it slow: without the table one half of the
-lane change's Hessian compiles in 17.6 against 34 s, and runs as fast (0.080 against 0.084 ms). The
-``--param`` is given to gcc only (:func:`~edsvs_opt.build.target_flags` answered)."""
+lane change's Hessian compiles in 17.6 against 34 s, and runs as fast (0.080 against 0.084 ms). Of
+-O1's passes, those of :data:`~edsvs_opt.build.GCC_PASSES_OFF` are left out. The ``--param`` and
+those flags are given to gcc only (:func:`~edsvs_opt.build.target_flags` answered)."""
 
 
 @lru_cache(maxsize=None)
