@@ -15,7 +15,8 @@ import numpy as np
 from ..errors import InputError
 from ..layout import STATES
 from ..model import pack_params, rest_blend_speed
-from ..simulate import simulate
+from ..build import prefetch
+from ..simulate import model_structure, simulate
 from .case import Case
 from .context import IX
 from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts, initial_guess, replay_driver
@@ -217,6 +218,8 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, states, nodes), nodes))
         t_build = time.perf_counter()
         cached = (layout_key(case), compile) in _CACHE
+        if compile and not cached:  # the replay's library compiled beside the interval's
+            prefetch(model_structure(case.problem))
         tx = transcription(case, compile)
         build_s += 0.0 if cached else time.perf_counter() - t_build
         t0 += 0.0 if cached else time.perf_counter() - t_build
