@@ -171,10 +171,10 @@ _PREFETCHED: list[tuple[ModelStructure, int]] = []
 
 
 def prefetch(structure: ModelStructure, distance_rows: int = 0) -> None:
-    """Have the next :func:`compiled_many` also compile :func:`build`'s library of ``structure``
-    where no cache holds it, side by side with its own, and only publish it: a first
-    reconstruction's replay then loads it instead of compiling it alone afterwards (the video lane
-    change's first run: 1.5 s with the second core idle)."""
+    """Have the next :func:`compiled_many` also generate and compile :func:`build`'s library of
+    ``structure`` where no cache holds it, on a thread of its own beside its own libraries: a first
+    reconstruction's replay then loads it from the cache instead of compiling it alone afterwards
+    (the video lane change's first run: 1.5 s with the second core idle)."""
     if (structure, distance_rows) not in _PREFETCHED:
         _PREFETCHED.append((structure, distance_rows))
 
