@@ -166,47 +166,16 @@ def _library_name(tag: str, cc: str, cflags: tuple[str, ...]) -> str:
     return f"edsvs_{tag}_{key}.so"
 
 
-_PREFETCHED: list[tuple[ModelStructure, int]] = []
-"""Simulation libraries (:func:`prefetch`) to compile beside the next :func:`compiled_many`."""
-
-
-def prefetch(structure: ModelStructure, distance_rows: int = 0) -> None:
-    """Have the next :func:`compiled_many` also generate and compile :func:`build`'s library of
-    ``structure`` where no cache holds it, on a thread of its own beside its own libraries: a first
-    reconstruction's replay then loads it from the cache instead of compiling it alone afterwards
-    (the video lane change's first run: 1.5 s with the second core idle)."""
-    if (structure, distance_rows) not in _PREFETCHED:
-        _PREFETCHED.append((structure, distance_rows))
-
-
-Spec = tuple[str, list[str], Callable[[], list[ca.Function]], tuple[str, ...]]
-
-
-def compiled_many(specs: list[Spec]) -> list[tuple[list[ca.Function], Path | None]]:
+def compiled_many(specs: list[tuple[str, list[str], Callable[[], list[ca.Function]], tuple[str, ...]]]
+                  ) -> list[tuple[list[ca.Function], Path | None]]:
     """:func:`compiled` for several libraries: the missing ones are generated one after the other,
     then compiled side by side (one gcc process per usable core, the largest source first: it is the
     build's critical path), then loaded. On the EDR-record example the three sources took 14.3, 9.0
-    and 6.0 s of a core each: 15.0 s in all this way, against 16.3 s with all three at once. The
-    libraries :func:`prefetch` asked for are generated and compiled on a thread of their own
-    meanwhile, and loaded but not returned.
+    and 6.0 s of a core each: 15.0 s in all this way, against 16.3 s with all three at once.
 
     ``specs`` holds ``(tag, names, make, cflags)`` per library; the result ``(functions, library)`` per
     spec, in order.
     """
-    extra = [_sim_spec(st, rows) for st, rows in _PREFETCHED] if _compiler() is not None else []
-    _PREFETCHED.clear()
-    if not extra:
-        return _compiled_many(specs)
-    # the small simulation sources first, on a thread of their own: their compile fills the core that
-    # generating the large sources leaves idle
-    with ThreadPoolExecutor(1) as side:
-        pending = side.submit(_compiled_many, extra)
-        out = _compiled_many(specs)
-        pending.result()
-    return out
-
-
-def _compiled_many(specs: list[Spec]) -> list[tuple[list[ca.Function], Path | None]]:
     cc = _compiler()
     if cc is None:
         warnings.warn("no C compiler found: running the model through CasADi's virtual machine (slower)")
@@ -284,7 +253,7 @@ def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], 
     the platform and the CasADi version, so a cache hit needs no symbolic build at all. Without a
     compiler, or when compiling fails, the Functions are returned uncompiled with a warning.
     """
-    return _compiled_many([(tag, names, make, cflags)])[0]
+    return compiled_many([(tag, names, make, cflags)])[0]
 
 
 @lru_cache(maxsize=None)
@@ -302,26 +271,20 @@ def build(structure: ModelStructure, compile: bool = True, distance_rows: int = 
         chunk Function reads the inputs at the travelled distance inside the step.
     """
     step = _cse(step_function(structure))
-    tag, names, make, _ = _sim_spec(structure, distance_rows, step)
-    if not compile:
-        sim, outputs, block = make()
-        return Built(structure, step, sim, outputs, block, False, None)
-    (sim_c, out_c, block_c), lib = compiled(tag, names, make)
-    return Built(structure, step, sim_c, out_c, block_c, lib is not None, lib)
-
-
-def _sim_spec(structure: ModelStructure, distance_rows: int, step: ca.Function | None = None) -> Spec:
-    """:func:`build`'s library of ``structure``, as a :func:`compiled_many` spec."""
 
     def make() -> list[ca.Function]:
         outputs = _cse(outputs_function(structure))
         if distance_rows:
             sim = chunk_function(_cse(distance_step_function(structure, distance_rows)), CHUNK_STEPS, "sim_chunk_s", ())
         else:
-            sim = chunk_function(step if step is not None else _cse(step_function(structure)), CHUNK_STEPS,
-                                 "sim_chunk", ("u0", "u1"))
+            sim = chunk_function(step, CHUNK_STEPS, "sim_chunk", ("u0", "u1"))
         block = outputs_at_iterate(structure).map("outputs_block", "serial", OUTPUT_BLOCK, [2], [])
         return [sim, outputs, block]
 
+    if not compile:
+        sim, outputs, block = make()
+        return Built(structure, step, sim, outputs, block, False, None)
     tag = f"{structure.key}_d{distance_rows}".replace("-", "_")
-    return tag, ["sim_chunk_s" if distance_rows else "sim_chunk", "outputs", "outputs_block"], make, CFLAGS
+    (sim_c, out_c, block_c), lib = compiled(tag, ["sim_chunk_s" if distance_rows else "sim_chunk", "outputs",
+                                                  "outputs_block"], make)
+    return Built(structure, step, sim_c, out_c, block_c, lib is not None, lib)

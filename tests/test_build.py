@@ -40,26 +40,6 @@ def test_cache_hit_builds_nothing(cache):
     assert float(f([1.0, 0.0])[0]) == 2.0
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
-def test_a_prefetched_simulation_library_is_compiled_beside_the_next_libraries(cache, monkeypatch):
-    """``prefetch`` puts a simulation library into the next ``compiled_many``: it is published with
-    the requested one (not returned), and the ``build`` that follows loads it without building
-    anything symbolic; the request is used once."""
-    from edsvs_opt.model import ModelStructure
-
-    structure = ModelStructure(rolloff_rows=2, load_iterations=1)
-    build_module.prefetch(structure)
-    build_module.prefetch(structure)  # asked twice, compiled once
-    out = build_module.compiled_many([("unit_test_main", ["twice"], _make, build_module.CFLAGS)])
-    assert len(out) == 1 and float(out[0][0][0]([1.0, 2.0])[0]) == 2.0
-    names = sorted(p.name for p in cache.iterdir() if p.suffix == ".so")
-    assert len(names) == 2 and any(n.startswith("edsvs_unit_test_main_") for n in names)
-    assert build_module._PREFETCHED == []
-    monkeypatch.setattr(build_module, "chunk_function", lambda *a, **k: pytest.fail("built symbolically"))
-    built = build_module.build.__wrapped__(structure)
-    assert built.compiled and built.library.name in names
-
-
 def test_broken_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch):
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
     monkeypatch.setattr(build_module.shutil, "which", lambda name: "/bin/false")

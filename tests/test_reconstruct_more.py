@@ -342,3 +342,36 @@ def test_cli_stage_line_counts_the_projected_approach_and_polishes_that_did_not_
     # two iterations allowed: the approach's, then the polish from 1e-5 fails before the one from 1e-3
     line = [ln for ln in out.splitlines() if ln.startswith("  smoothing ")][-1]
     assert "projected, 2 in polishes that did not converge)" in line, out
+
+
+def test_the_replay_library_is_built_beside_a_new_transcription(monkeypatch):
+    """A new layout's NLP is built while the exact model's simulation library (the replay's) is built
+    on another thread, and the replay gets that library; a transcription already built starts nothing."""
+    import threading
+
+    from edsvs_opt.build import build
+    from edsvs_opt.reconstruction import solve as solve_module
+    from edsvs_opt.simulate import model_structure
+
+    case = edsvs_opt.load_case(Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
+                               / "lane_change_video.toml")
+    calls: list[tuple[str, object]] = []
+    real_build, real_transcription = solve_module.build, solve_module.transcription
+
+    def side_build(structure, *args, **kwargs):
+        calls.append(("build", threading.current_thread() is threading.main_thread()))
+        return real_build(structure, *args, **kwargs)
+
+    def transcription(c, compile=True):
+        calls.append(("transcription", None))
+        return real_transcription(c, compile)
+
+    monkeypatch.setattr(solve_module, "build", side_build)
+    monkeypatch.setattr(solve_module, "transcription", transcription)
+    solve_module._CACHE.clear()
+    r = edsvs_opt.reconstruct(case)
+    assert calls[:2] in ([("build", False), ("transcription", None)], [("transcription", None), ("build", False)])
+    assert r.success and r.replay.compiled and build(model_structure(case.problem), True, 0).library is not None
+    calls.clear()
+    edsvs_opt.reconstruct(case)  # the layout's NLP is cached: no side build
+    assert [c for c, _ in calls] == ["transcription"]

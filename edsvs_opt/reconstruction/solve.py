@@ -6,6 +6,7 @@ import math
 import os
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any, Callable
 
@@ -15,7 +16,7 @@ import numpy as np
 from ..errors import InputError
 from ..layout import STATES
 from ..model import pack_params, rest_blend_speed
-from ..build import prefetch
+from ..build import build
 from ..simulate import model_structure, simulate
 from .case import Case
 from .context import IX
@@ -218,9 +219,14 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, states, nodes), nodes))
         t_build = time.perf_counter()
         cached = (layout_key(case), compile) in _CACHE
-        if compile and not cached:  # the replay's library compiled beside the interval's
-            prefetch(model_structure(case.problem))
-        tx = transcription(case, compile)
+        with ThreadPoolExecutor(1) as side:
+            # the replay's library meanwhile (loaded, or compiled on the core that generating the
+            # interval's sources leaves idle: the video lane change's first run, 1.5 s after it); the
+            # arguments as simulate passes them, so that its build is the cached one
+            replay_lib = side.submit(build, model_structure(case.problem), True, 0) if compile and not cached else None
+            tx = transcription(case, compile)
+            if replay_lib is not None:
+                replay_lib.result()
         build_s += 0.0 if cached else time.perf_counter() - t_build
         t0 += 0.0 if cached else time.perf_counter() - t_build
         attempts = []
