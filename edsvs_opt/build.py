@@ -9,14 +9,16 @@ written file. The cache lives in ``$EDSVS_OPT_CACHE`` (default ``~/.cache/edsvs_
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import platform
 import shutil
 import tempfile
+import threading
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, wraps
 from pathlib import Path
 from typing import Callable
 
@@ -256,7 +258,29 @@ def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], 
     return compiled_many([(tag, names, make, cflags)])[0]
 
 
-@lru_cache(maxsize=None)
+def built_once(f: Callable) -> Callable:
+    """``f`` cached by its arguments (``functools.lru_cache``, defaults filled in), and run once for them
+    when threads ask at the same time: the second waits for the first's result (a library built on a
+    side thread while the main one asks for it too)."""
+    cached = lru_cache(maxsize=None)(f)
+    signature = inspect.signature(f)
+    locks: dict[tuple, threading.Lock] = {}
+    guard = threading.Lock()
+
+    @wraps(f)
+    def once(*args, **kwargs):  # type: ignore[no-untyped-def]
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        with guard:
+            lock = locks.setdefault(bound.args, threading.Lock())
+        with lock:
+            return cached(*bound.args)
+
+    once.cache_clear = cached.cache_clear  # type: ignore[attr-defined]
+    return once
+
+
+@built_once
 def build(structure: ModelStructure, compile: bool = True, distance_rows: int = 0) -> Built:
     """Build (or load from the cache) the Functions of ``structure``.
 

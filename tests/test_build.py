@@ -139,3 +139,31 @@ def test_compiled_code_rounds_as_the_virtual_machine(cache):
     v = [1.0 + 2.0**-30, 1.0 - 2.0**-30, -1.0]
     assert lib is not None
     assert float(f(v)) == float(make()[0](v)) == 0.0
+
+
+def test_built_once_runs_a_function_once_for_threads_asking_at_the_same_time():
+    """Two threads ask for the same arguments while the first call is still running: the function runs
+    once and both get its result; other arguments run on their own; defaults and keywords are one key."""
+    import threading
+    import time as _time
+
+    from edsvs_opt.build import built_once
+
+    runs: list[tuple] = []
+
+    @built_once
+    def slow(a, b=2):
+        runs.append((a, b))
+        _time.sleep(0.2)
+        return object()
+
+    out: list[object] = []
+    threads = [threading.Thread(target=lambda: out.append(slow(1))) for _ in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert runs == [(1, 2)] and out[0] is out[1]
+    assert slow(1, b=2) is out[0] and slow(a=1) is out[0]
+    slow(3)
+    assert runs == [(1, 2), (3, 2)]

@@ -344,9 +344,10 @@ def test_cli_stage_line_counts_the_projected_approach_and_polishes_that_did_not_
     assert "projected, 2 in polishes that did not converge)" in line, out
 
 
-def test_the_replay_library_is_built_beside_a_new_transcription(monkeypatch):
-    """A new layout's NLP is built while the exact model's simulation library (the replay's) is built
-    on another thread, and the replay gets that library; a transcription already built starts nothing."""
+def test_a_new_layouts_libraries_are_built_on_side_threads_while_the_guess_is_made(monkeypatch):
+    """A new layout's replay library (the exact model's simulation, as simulate asks for it) and its
+    interval libraries are built on side threads while the initial guess and the hypotheses are made,
+    before the NLP is built; the replay gets that library; a transcription already built starts nothing."""
     import threading
 
     from edsvs_opt.build import build
@@ -356,22 +357,22 @@ def test_the_replay_library_is_built_beside_a_new_transcription(monkeypatch):
     case = edsvs_opt.load_case(Path(__file__).resolve().parents[1] / "problems" / "reconstruction"
                                / "lane_change_video.toml")
     calls: list[tuple[str, object]] = []
-    real_build, real_transcription = solve_module.build, solve_module.transcription
+    real = {n: getattr(solve_module, n) for n in ("build", "compiled_interval", "transcription", "hypothesis_starts")}
 
-    def side_build(structure, *args, **kwargs):
-        calls.append(("build", threading.current_thread() is threading.main_thread()))
-        return real_build(structure, *args, **kwargs)
+    def recorded(name):
+        def call(*args, **kwargs):
+            calls.append((name, threading.current_thread() is threading.main_thread()))
+            return real[name](*args, **kwargs)
+        return call
 
-    def transcription(c, compile=True):
-        calls.append(("transcription", None))
-        return real_transcription(c, compile)
-
-    monkeypatch.setattr(solve_module, "build", side_build)
-    monkeypatch.setattr(solve_module, "transcription", transcription)
+    for name in real:
+        monkeypatch.setattr(solve_module, name, recorded(name))
     solve_module._CACHE.clear()
     r = edsvs_opt.reconstruct(case)
-    assert calls[:2] in ([("build", False), ("transcription", None)], [("transcription", None), ("build", False)])
+    where = dict(calls)
+    assert where == {"build": False, "compiled_interval": False, "hypothesis_starts": True, "transcription": True}
+    assert [c for c, _ in calls].index("transcription") == 3  # after both side builds and the hypotheses
     assert r.success and r.replay.compiled and build(model_structure(case.problem), True, 0).library is not None
     calls.clear()
     edsvs_opt.reconstruct(case)  # the layout's NLP is cached: no side build
-    assert [c for c, _ in calls] == ["transcription"]
+    assert [c for c, _ in calls] == ["hypothesis_starts", "transcription"]

@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..build import GCC_PASSES_OFF, compiled_many
+from ..build import GCC_PASSES_OFF, built_once, compiled_many
 from ..integrator import step_function
 from ..layout import INPUTS, STATES, STEP_OUTPUTS, WHEELS
 from ..model import ModelStructure
@@ -157,7 +157,7 @@ lane change's Hessian compiles in 17.6 against 34 s, and runs as fast (0.080 aga
 those flags are given to gcc only (:func:`~edsvs_opt.build.target_flags` answered)."""
 
 
-@lru_cache(maxsize=None)
+@built_once
 def compiled_interval(lay: IntervalLayout, compile: bool = True) -> tuple[ca.Function, ca.Function, bool]:
     """The interval Function with its decision Jacobian, and the Hessian of its Lagrangian terms
     (:mod:`.hessian`), compiled and cached on disk when possible (a cache hit builds nothing

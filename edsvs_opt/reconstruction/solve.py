@@ -23,7 +23,8 @@ from .context import IX
 from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts, initial_guess, replay_driver
 from .diagnostics import channel_report, failure_messages, fit_rms_sigma
 from .result import Reconstruction
-from .transcription import POLISH_BARRIERS, Transcription, layout_key, marks_only_scene
+from .interval import compiled_interval
+from .transcription import POLISH_BARRIERS, Transcription, interval_layout, layout_key, marks_only_scene
 from .unknowns import profiles
 from .uncertainty import covariance
 
@@ -209,24 +210,31 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     _check(case)
     t0 = time.perf_counter()  # the solve's time includes its initial guess
     nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
-    track = initial_guess(case, nodes)
-    case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, track, nodes), nodes))
-    profs = profiles(case)
-    C_track = (np.stack([control_guess(case, p, track, nodes) for p in profs]) if profs else np.zeros((0, 0)))
-    starts = hypothesis_starts(case, profs, track, C_track, nodes)
-    states, build_s, stages, moved = starts[0][0], 0.0, [], 0
+    new_layout = compile and (layout_key(case), compile) not in _CACHE
+    with ThreadPoolExecutor(2) as side:
+        # a new layout's libraries meanwhile, on the core that the guesses' simulations leave idle: the
+        # replay's (the arguments as simulate passes them, so that its build is the cached one; a
+        # simulation asking for it meanwhile waits for it) and the interval's (the yaw-mark example's
+        # first run, 41 s before)
+        early = [side.submit(build, model_structure(case.problem), True, 0)] if new_layout else []
+        track = initial_guess(case, nodes)
+        case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, track, nodes), nodes))
+        if new_layout:
+            early.append(side.submit(compiled_interval, interval_layout(case), True))
+        profs = profiles(case)
+        C_track = (np.stack([control_guess(case, p, track, nodes) for p in profs]) if profs else np.zeros((0, 0)))
+        starts = hypothesis_starts(case, profs, track, C_track, nodes)
+        t_wait = time.perf_counter()
+        for job in early:
+            job.result()
+        build_s = time.perf_counter() - t_wait
+    t0 += build_s
+    states, stages, moved = starts[0][0], [], 0
     while True:  # the first start's windows; moved where a solution reached their edge
         case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, states, nodes), nodes))
         t_build = time.perf_counter()
         cached = (layout_key(case), compile) in _CACHE
-        with ThreadPoolExecutor(1) as side:
-            # the replay's library meanwhile (loaded, or compiled on the core that generating the
-            # interval's sources leaves idle: the video lane change's first run, 1.5 s after it); the
-            # arguments as simulate passes them, so that its build is the cached one
-            replay_lib = side.submit(build, model_structure(case.problem), True, 0) if compile and not cached else None
-            tx = transcription(case, compile)
-            if replay_lib is not None:
-                replay_lib.result()
+        tx = transcription(case, compile)
         build_s += 0.0 if cached else time.perf_counter() - t_build
         t0 += 0.0 if cached else time.perf_counter() - t_build
         attempts = []

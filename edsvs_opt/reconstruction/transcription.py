@@ -87,14 +87,10 @@ class Transcription:
         self.decisions = tuple(pr.evidence.decisions(rec)) + tuple(
             Decision(name, -math.inf, math.inf, 0.0, kind="residual", scale=1.0, reported=False) for name in lifted)
         self.n_lift = len(lifted)
-        self.structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True,
-                                               load_iterations=rec.load_iterations, corrector_iterations=1)
-        nc = len(self.profiles)
         self.nc_nodes = self.N + 1
         self.flag_spans = pr.evidence.flag_spans(rec)
-        self.mark_wheels = tuple(w for w in WHEELS if any(s[0] == w for s in self.flag_spans))
-        lay = IntervalLayout(self.structure, self.M, nc, tuple(map(tuple, control_map(self.profiles))), self.linear,
-                             self.theta, self.mark_wheels)
+        lay = interval_layout(pr)
+        self.structure, self.mark_wheels = lay.structure, lay.marks
         self.phi, self.hess_phi, self.phi_compiled = compiled_interval(lay, self.compile)
         self._build()
         self.build_time_s = time.perf_counter() - t0
@@ -470,6 +466,20 @@ def marks_only_scene(case: Case) -> bool:
 
     ev = case.evidence
     return any(isinstance(t, TireMark) for t in ev.terms) and not ev.has_timed_positions
+
+
+def interval_layout(case: Case) -> IntervalLayout:
+    """The shape of the case's shooting interval (:mod:`.interval`): the smooth twin's structure, the
+    sub-steps, the profiles' control map, the unknown parameters and the wheels whose mark flags the
+    evidence reads (as resolved on the case)."""
+    pr, rec = case.problem, case.settings
+    structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True, load_iterations=rec.load_iterations,
+                                      corrector_iterations=1)
+    spans = case.evidence.flag_spans(rec)
+    profs = profiles(case)
+    marks = tuple(w for w in WHEELS if any(s[0] == w for s in spans))
+    return IntervalLayout(structure, rec.substeps, len(profs), tuple(map(tuple, control_map(profs))),
+                          rec.controls == "linear", theta_fields(case), marks)
 
 
 def layout_key(case: Case) -> str:
