@@ -200,15 +200,32 @@ def test_a_scene_hypothesis_is_laid_over_the_marks_and_rest_by_a_rigid_motion():
     3 m and 20 deg off: the alignment (Levenberg-Marquardt on the points' distances to the moved wheel
     paths and the rest) moves that start back onto the truth's (a level road: a rigid motion of the
     run is a run)."""
-    from edsvs_opt.reconstruction.guess import _aligned
+    from edsvs_opt.reconstruction.guess import _alignment, _moved_start
     from edsvs_opt.simulate import simulate
 
     case, twin_truth, sim = _spin_scene()
     truth = twin_truth.initial
     off = replace(truth, x_m=truth.x_m + 3.0, y_m=truth.y_m - 1.0, heading_rad=truth.heading_rad + math.radians(20))
-    back = _aligned(case, simulate(replace(twin_truth, initial=off, simulation=sim)), off)
+    back = _moved_start(off, _alignment(case, simulate(replace(twin_truth, initial=off, simulation=sim)), off))
     assert math.hypot(back.x_m - truth.x_m, back.y_m - truth.y_m) < 0.1
     assert abs(math.degrees(back.heading_rad - truth.heading_rad)) < 0.2
+
+
+def test_a_run_moved_rigidly_on_a_level_road_is_the_run_from_the_moved_start():
+    """A spin's run moved by a turn of 25 deg and a shift (RunContext.moved) against the exact model run
+    again from the moved start: the same states to rounding, and the same evidence misfit."""
+    from edsvs_opt.reconstruction.guess import _moved_start, evidence_misfit, run_context
+    from edsvs_opt.simulate import simulate
+
+    case, truth, sim = _spin_scene()
+    v = np.array([math.radians(25.0), 3.0, -1.5])
+    run = simulate(replace(truth, simulation=sim))
+    again = run_context(case, simulate(replace(truth, initial=_moved_start(truth.initial, v), simulation=sim)))
+    moved = run_context(case, run).moved(float(v[0]), (float(v[1]), float(v[2])))
+    for f in ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps"):
+        assert np.max(np.abs(moved.states[f] - again.states[f])) < 1e-9, f
+    assert np.max(np.abs(moved.states["x_m"] - run.state("x_m"))) > 1.0  # it did move
+    assert evidence_misfit(case, moved) == pytest.approx(evidence_misfit(case, again), rel=1e-9)
 
 
 def test_yaw_marks_without_a_track_start_the_solve_in_the_spin():

@@ -7,6 +7,7 @@ Both return columns (``n x 1`` expressions, or 1-D arrays), one entry per reques
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from types import SimpleNamespace
 from typing import Any
@@ -246,12 +247,29 @@ class RunContext:
             horizon_s
         self._steer, self._ratio = steer, steer_ratio  # road-wheel steer at time_s, if known
         self.flags = flags  # the mark flags at time_s by wheel, if known
+        self.memo: dict[Any, Any] = {}  # values of the motion alone (a mark's nearest path points), by key
 
     @classmethod
     def of_run(cls, run: Any, decisions: dict[str, float], horizon_s: float) -> "RunContext":
         """From a :class:`~edsvs_opt.results.SimulationResult`."""
         return cls(run.time_s, {f: run.state(f) for f in IX}, decisions, horizon_s, run.input("steer_rad"),
                    run.problem.vehicle.steer_ratio, mark_flags(run))
+
+    def with_decisions(self, decisions: dict[str, float]) -> "RunContext":
+        """The same motion (and :attr:`memo`) with the decisions' values ``decisions``."""
+        out = RunContext(self.t, self.states, decisions, self.horizon_s, self._steer, self._ratio, self.flags)
+        out.memo = self.memo
+        return out
+
+    def moved(self, turn_rad: float, shift_m: tuple[float, float]) -> "RunContext":
+        """The motion moved rigidly in the road plane: turned by ``turn_rad`` about its start position,
+        then shifted by ``shift_m`` (x, y). On a level road this is the run from the moved start."""
+        x, y = self.states["x_m"], self.states["y_m"]
+        x0, y0 = float(x[0]), float(y[0])
+        c, s = math.cos(turn_rad), math.sin(turn_rad)
+        states = dict(self.states, x_m=x0 + shift_m[0] + c * (x - x0) - s * (y - y0),
+                      y_m=y0 + shift_m[1] + s * (x - x0) + c * (y - y0), psi_rad=self.states["psi_rad"] + turn_rad)
+        return RunContext(self.t, states, self._decisions, self.horizon_s, self._steer, self._ratio, self.flags)
 
     def _at(self, q: str, times: np.ndarray) -> np.ndarray:
         times = np.asarray(times, dtype=float)

@@ -319,14 +319,20 @@ reaches this share of mu_peak g: tires at their limit, where a car may lock, yaw
 the motion is a rolling one that the track's guess follows."""
 
 
-def evidence_residuals(case: Case, res: object) -> np.ndarray:
-    """Residuals (sigma units) of a simulated motion against the evidence: every term's measurements,
-    not its conditions; states held after the run ends; the terms' decisions at their start values."""
+def run_context(case: Case, res: Any) -> RunContext:
+    """A simulation result as a context without decisions (a context is returned as it is)."""
+    return res if isinstance(res, RunContext) else RunContext.of_run(res, {}, case.settings.horizon_s)
+
+
+def evidence_residuals(case: Case, res: Any) -> np.ndarray:
+    """Residuals (sigma units) of a simulated motion (a result, or its :func:`run_context`) against the
+    evidence: every term's measurements, not its conditions; states held after the run ends; the
+    terms' decisions at their start values."""
     rec = case.settings
-    ctx = RunContext.of_run(res, {}, rec.horizon_s)
+    ctx = run_context(case, res)
     nodes = np.linspace(0.0, rec.horizon_s, rec.intervals + 1)
     case = replace(case, evidence=case.evidence.resolved(case.vehicle, ctx, nodes))  # marks' wheels for this run
-    ctx = RunContext.of_run(res, case.evidence.decision_starts(rec, ctx), rec.horizon_s)
+    ctx = ctx.with_decisions(case.evidence.decision_starts(rec, ctx))
     predicted = {}
     for term in case.evidence.terms:
         predicted |= term.predict(ctx)
@@ -355,8 +361,11 @@ def _observation_count(case: Case) -> int:
 
 
 def run_states(res: Any, times: np.ndarray) -> dict[str, np.ndarray]:
-    """A simulated run's states at ``times``, with its longitudinal acceleration ``a_long``."""
-    out = {f: np.interp(times, res.time_s, res.state(f)) for f in STATES.fields}
+    """A simulated run's states (a result, or a :class:`RunContext`) at ``times``, with its longitudinal
+    acceleration ``a_long``."""
+    t, states = (res.t, res.states) if isinstance(res, RunContext) else \
+        (res.time_s, {f: res.state(f) for f in STATES.fields})
+    out = {f: np.interp(times, t, states[f]) for f in STATES.fields}
     out["a_long"] = np.gradient(out["u_mps"], times)
     return out
 
@@ -398,23 +407,28 @@ ALIGN_SCALES = (math.radians(5.0), 2.0, 2.0)
 """Scales of the rigid alignment of a scene hypothesis: its turn (rad) and shift (m)."""
 
 
-def _aligned(case: Case, res: Any, init: Any) -> Any:
-    """``init`` turned about its own position and moved (a rigid motion of the road plane) so that its
-    run ``res`` lies over the surveyed marks and the rest position: a least-squares fit
+def _alignment(case: Case, res: Any, init: Any) -> np.ndarray:
+    """The rigid motion of the road plane (a turn about the start ``init``'s position, rad; a shift, m)
+    that lays the run ``res`` over the surveyed marks and the rest position: a least-squares fit
     (:func:`_levenberg_marquardt`) of each survey point's distance to the moved wheel path, and of the
-    moved run's end against the rest (:func:`_alignment_residuals`); exact on a level road, where a
-    moved run is the run from the moved start. No exact run is repeated."""
+    moved run's end against the rest (:func:`_alignment_residuals`); zero where the scene has neither.
+    On a level road the moved run (:meth:`RunContext.moved`) is the run from the moved start
+    (:func:`_moved_start`)."""
     fit = _alignment_residuals(case, res, init)
     if fit is None:
-        return init
-    v = _levenberg_marquardt(fit[0], np.zeros(3), np.array(ALIGN_SCALES), START_ITERATIONS, fit[1])
+        return np.zeros(3)
+    return _levenberg_marquardt(fit[0], np.zeros(3), np.array(ALIGN_SCALES), START_ITERATIONS, fit[1])
+
+
+def _moved_start(init: Any, v: np.ndarray) -> Any:
+    """``init`` turned by ``v[0]`` (rad) about its own position and shifted by ``v[1:]`` (m)."""
     return replace(init, x_m=float(init.x_m + v[1]), y_m=float(init.y_m + v[2]),
                    heading_rad=float(init.heading_rad + v[0]))
 
 
 def _alignment_residuals(case: Case, res: Any, init: Any
                          ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]] | None:
-    """The residuals of :func:`_aligned` as a function of the motion ``v`` (turn about the start, rad;
+    """The residuals of :func:`_alignment` as a function of the motion ``v`` (turn about the start, rad;
     shift, m) and their Jacobian (a column per coordinate of ``v``); None where the scene has no marks
     and no rest position."""
     from .evidence import RestPosition, TireMark, body_point
@@ -706,7 +720,11 @@ def hypothesis_starts(case: Case, profiles: tuple[Profile, ...], states: dict[st
             start = h.start(init)
             runs[h] = _run(case, profiles, h.tables(steer, brakes), start)
             if scene and runs[h] is not None:  # nothing places the hypothesis: lay its run over the scene
-                runs[h] = _run(case, profiles, h.tables(steer, brakes), _aligned(case, runs[h], start))
+                v = _alignment(case, runs[h], start)
+                if case.surface.sloped:  # gravity turns with the car: the run from the moved start
+                    runs[h] = _run(case, profiles, h.tables(steer, brakes), _moved_start(start, v))
+                else:  # on a level road the moved run is that run
+                    runs[h] = run_context(case, runs[h]).moved(float(v[0]), (float(v[1]), float(v[2])))
         return runs[h]
 
     def score(h: _Hypothesis) -> float:

@@ -229,8 +229,15 @@ class TireMark(Term):
 
     def _nearest(self, offset: tuple[float, float], ctx: Any) -> tuple[np.ndarray, np.ndarray]:
         """Per survey point, the path time of the wheel's nearest path point and the distance to it, m
-        (:func:`nearest_on_polyline` of the wheel's path)."""
-        return nearest_on_polyline(*self._path(offset, ctx), self.x_m, self.y_m)
+        (:func:`nearest_on_polyline` of the wheel's path), kept in a numeric context's ``memo``."""
+        memo = getattr(ctx, "memo", None)
+        key = ("nearest", offset, np.asarray(self.x_m, dtype=float).tobytes(), np.asarray(self.y_m, dtype=float).tobytes())
+        if memo is not None and key in memo:
+            return memo[key]
+        out = nearest_on_polyline(*self._path(offset, ctx), self.x_m, self.y_m)
+        if memo is not None:
+            memo[key] = out
+        return out
 
     def _rms_to_path(self, offset: tuple[float, float], ctx: Any) -> float:
         return float(np.sqrt(np.mean(self._nearest(offset, ctx)[1] ** 2)))
