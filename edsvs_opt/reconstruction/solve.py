@@ -227,7 +227,7 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
         t_wait = time.perf_counter()
         for job in early:
             job.result()
-        build_s = time.perf_counter() - t_wait
+        build_s = time.perf_counter() - t_wait if early else 0.0
     t0 += build_s
     states, stages, moved = starts[0][0], [], 0
     while True:  # the first start's windows; moved where a solution reached their edge
