@@ -261,22 +261,35 @@ def compiled(tag: str, names: list[str], make: Callable[[], list[ca.Function]], 
 def built_once(f: Callable) -> Callable:
     """``f`` cached by its arguments (``functools.lru_cache``, defaults filled in), and run once for them
     when threads ask at the same time: the second waits for the first's result (a library built on a
-    side thread while the main one asks for it too)."""
+    side thread while the main one asks for it too). ``f.done(*args)`` says whether a call with those
+    arguments has returned (its result is at hand)."""
     cached = lru_cache(maxsize=None)(f)
     signature = inspect.signature(f)
     locks: dict[tuple, threading.Lock] = {}
+    done: set[tuple] = set()
     guard = threading.Lock()
+
+    def key(args: tuple, kwargs: dict) -> tuple:
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        return bound.args
 
     @wraps(f)
     def once(*args, **kwargs):  # type: ignore[no-untyped-def]
-        bound = signature.bind(*args, **kwargs)
-        bound.apply_defaults()
+        k = key(args, kwargs)
         with guard:
-            lock = locks.setdefault(bound.args, threading.Lock())
+            lock = locks.setdefault(k, threading.Lock())
         with lock:
-            return cached(*bound.args)
+            out = cached(*k)
+            done.add(k)
+            return out
 
-    once.cache_clear = cached.cache_clear  # type: ignore[attr-defined]
+    def cache_clear() -> None:
+        cached.cache_clear()
+        done.clear()
+
+    once.cache_clear = cache_clear  # type: ignore[attr-defined]
+    once.done = lambda *args, **kwargs: key(args, kwargs) in done  # type: ignore[attr-defined]
     return once
 
 

@@ -165,5 +165,8 @@ def test_built_once_runs_a_function_once_for_threads_asking_at_the_same_time():
         th.join()
     assert runs == [(1, 2)] and out[0] is out[1]
     assert slow(1, b=2) is out[0] and slow(a=1) is out[0]
+    assert slow.done(1) and slow.done(1, 2) and not slow.done(3)
     slow(3)
-    assert runs == [(1, 2), (3, 2)]
+    assert runs == [(1, 2), (3, 2)] and slow.done(a=3)
+    slow.cache_clear()
+    assert not slow.done(1)

@@ -345,9 +345,10 @@ def test_cli_stage_line_counts_the_projected_approach_and_polishes_that_did_not_
 
 
 def test_a_new_layouts_libraries_are_built_on_side_threads_while_the_guess_is_made(monkeypatch):
-    """A new layout's replay library (the exact model's simulation, as simulate asks for it) and its
-    interval libraries are built on side threads while the initial guess and the hypotheses are made,
-    before the NLP is built; the replay gets that library; a transcription already built starts nothing."""
+    """Libraries not at hand in the process, the replay's (the exact model's simulation, as simulate
+    asks for it) and the interval's, are built on side threads while the initial guess and the
+    hypotheses are made, before the NLP is built; the replay gets that library; a second call starts
+    nothing and reports no build time."""
     import threading
 
     from edsvs_opt.build import build
@@ -363,16 +364,20 @@ def test_a_new_layouts_libraries_are_built_on_side_threads_while_the_guess_is_ma
         def call(*args, **kwargs):
             calls.append((name, threading.current_thread() is threading.main_thread()))
             return real[name](*args, **kwargs)
+        if hasattr(real[name], "done"):
+            call.done = real[name].done
         return call
 
     for name in real:
         monkeypatch.setattr(solve_module, name, recorded(name))
     solve_module._CACHE.clear()
+    for name in ("build", "compiled_interval"):  # not at hand in the process (loaded from the disk cache)
+        real[name].cache_clear()
     r = edsvs_opt.reconstruct(case)
     where = dict(calls)
     assert where == {"build": False, "compiled_interval": False, "hypothesis_starts": True, "transcription": True}
     assert [c for c, _ in calls].index("transcription") == 3  # after both side builds and the hypotheses
     assert r.success and r.replay.compiled and build(model_structure(case.problem), True, 0).library is not None
     calls.clear()
-    edsvs_opt.reconstruct(case)  # the layout's NLP is cached: no side build
-    assert [c for c, _ in calls] == ["hypothesis_starts", "transcription"]
+    again = edsvs_opt.reconstruct(case)  # every library at hand, the NLP cached: no side build
+    assert [c for c, _ in calls] == ["hypothesis_starts", "transcription"] and again.build_time_s == 0.0

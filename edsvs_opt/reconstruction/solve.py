@@ -210,17 +210,18 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     _check(case)
     t0 = time.perf_counter()  # the solve's time includes its initial guess
     nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
-    new_layout = compile and (layout_key(case), compile) not in _CACHE
     with ThreadPoolExecutor(2) as side:
-        # a new layout's libraries meanwhile, on the core that the guesses' simulations leave idle: the
-        # replay's (the arguments as simulate passes them, so that its build is the cached one; a
+        # the libraries not yet at hand meanwhile, on the core that the guesses' simulations leave idle:
+        # the replay's (the arguments as simulate passes them, so that its build is the cached one; a
         # simulation asking for it meanwhile waits for it) and the interval's (the yaw-mark example's
         # first run, 41 s before)
-        early = [side.submit(build, model_structure(case.problem), True, 0)] if new_layout else []
+        replay = (model_structure(case.problem), True, 0)
+        early = [side.submit(build, *replay)] if compile and not build.done(*replay) else []
         track = initial_guess(case, nodes)
         case = replace(case, evidence=case.evidence.resolved(case.vehicle, guess_context(case, track, nodes), nodes))
-        if new_layout:
-            early.append(side.submit(compiled_interval, interval_layout(case), True))
+        lay = interval_layout(case)
+        if compile and not compiled_interval.done(lay, True):
+            early.append(side.submit(compiled_interval, lay, True))
         profs = profiles(case)
         C_track = (np.stack([control_guess(case, p, track, nodes) for p in profs]) if profs else np.zeros((0, 0)))
         starts = hypothesis_starts(case, profs, track, C_track, nodes)
