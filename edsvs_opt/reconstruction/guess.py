@@ -434,11 +434,11 @@ def _alignment_residuals(case: Case, res: Any, init: Any
     from .evidence import RestPosition, TireMark, body_point
     from .evidence.marks import nearest_on_polyline
 
-    t, X, Y = res.time_s, res.state("x_m"), res.state("y_m")
+    X, Y = res.state("x_m"), res.state("y_m")
     x0, y0 = init.x_m, init.y_m
     nodes = np.linspace(0.0, case.settings.horizon_s, case.settings.intervals + 1)
-    run = RunContext(t, {f: res.state(f) for f in IX}, {}, case.settings.horizon_s)
-    ev = case.evidence.resolved(case.vehicle, RunContext.of_run(res, {}, case.settings.horizon_s), nodes)
+    run = run_context(case, res)
+    ev = case.evidence.resolved(case.vehicle, run, nodes)
     marks = [m for m in ev.terms if isinstance(m, TireMark)]
     rest = ev.first(RestPosition)
     paths = [m._path(m.wheel_offset_m, run) for m in marks]  # each wheel's path, in the run's own place
@@ -452,11 +452,10 @@ def _alignment_residuals(case: Case, res: Any, init: Any
             return x0 + c * dx + s * dy, y0 - s * dx + c * dy
         return x0 + v[1] + c * (x - x0) - s * (y - y0), y0 + v[2] + s * (x - x0) + c * (y - y0)
 
-    def turned(v: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """d(moved points px, py)/dv: rows x then y, a column per coordinate of v."""
-        one, zero = np.ones_like(px), np.zeros_like(px)
-        return np.stack([np.stack([-(py - y0 - v[2]), one, zero], axis=-1),
-                         np.stack([px - x0 - v[1], zero, one], axis=-1)])
+    def along(v: np.ndarray, px: np.ndarray, py: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+        """``(ex, ey) . d(moved points px, py)/dv``: a row per point, a column per coordinate of v (a
+        turn moves a point by ``(-(py - y0 - v2), px - x0 - v1)``, a shift by itself)."""
+        return np.column_stack([ey * (px - x0 - v[1]) - ex * (py - y0 - v[2]), ex, ey])
 
     last: dict[str, np.ndarray] = {}
 
@@ -468,14 +467,17 @@ def _alignment_residuals(case: Case, res: Any, init: Any
         for m, path in zip(marks, paths):
             tj, _ = nearest_on_polyline(*path, *moved(v, m.x_m, m.y_m, back=True))
             px, py = moved(v, *body_point(NUMPY, *run.pose(tj), m.wheel_offset_m))
-            d = np.hypot(px - m.x_m, py - m.y_m)
-            e = np.stack([px - m.x_m, py - m.y_m]) / np.maximum(d, 1e-12)
+            dx, dy = px - m.x_m, py - m.y_m
+            d = np.hypot(dx, dy)
+            unit = np.maximum(d, 1e-12)
             out.append(d / m.sigma_m)
-            rows.append(np.einsum("in,ink->nk", e, turned(v, px, py)) / m.sigma_m)
+            rows.append(along(v, px, py, dx / unit, dy / unit) / m.sigma_m)
         if rest is not None:
             xe, ye = moved(v, X[-1:], Y[-1:])
             out += [(xe - rest.x_m) / rest.sigma_position_m, (ye - rest.y_m) / rest.sigma_position_m]
-            rows += list(turned(v, xe, ye) / rest.sigma_position_m)
+            one, zero = np.ones(1), np.zeros(1)
+            rows += [along(v, xe, ye, one, zero) / rest.sigma_position_m,
+                     along(v, xe, ye, zero, one) / rest.sigma_position_m]
         last["v"], last["J"] = v.copy(), np.concatenate(rows)
         return np.concatenate(out)
 
