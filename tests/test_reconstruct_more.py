@@ -381,3 +381,26 @@ def test_a_new_layouts_libraries_are_built_on_side_threads_while_the_guess_is_ma
     calls.clear()
     again = edsvs_opt.reconstruct(case)  # every library at hand, the NLP cached: no side build
     assert [c for c, _ in calls] == ["hypothesis_starts", "transcription"] and again.build_time_s == 0.0
+
+
+def test_a_polish_before_the_last_barrier_is_cut_at_its_limit(monkeypatch):
+    """The polish from each barrier but the last runs at most POLISH_LIMIT iterations (never more than
+    max_iterations); the last one has the stage's own limit."""
+    from edsvs_opt.reconstruction import transcription as T
+
+    case = edsvs_opt.load_case(FOLDER / "lane_change_video.toml")
+    asked: list[tuple] = []
+    real = T.Transcription.solver
+
+    def solver(self, print_level=0, max_iterations=None, warm_start=False, projected=False, polish=None):
+        if polish is not None:
+            asked.append((polish, max_iterations))
+        return real(self, print_level, max_iterations, warm_start, projected, polish)
+
+    monkeypatch.setattr(T.Transcription, "solver", solver)
+    for limit, first in ((600, T.POLISH_LIMIT), (50, 50)):
+        asked.clear()
+        case = replace(case, settings=replace(case.settings, max_iterations=limit))
+        assert edsvs_opt.reconstruct(case).success
+        assert asked and asked[0] == (T.POLISH_BARRIERS[0], first), asked
+        assert all(m is None for b, m in asked if b == T.POLISH_BARRIERS[-1])

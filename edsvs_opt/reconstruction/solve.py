@@ -24,7 +24,7 @@ from .guess import control_guess, fixed_inputs, guess_context, hypothesis_starts
 from .diagnostics import channel_report, failure_messages, fit_rms_sigma
 from .result import Reconstruction
 from .interval import compiled_interval
-from .transcription import POLISH_BARRIERS, Transcription, interval_layout, layout_key, marks_only_scene
+from .transcription import POLISH_BARRIERS, POLISH_LIMIT, Transcription, interval_layout, layout_key, marks_only_scene
 from .unknowns import profiles
 from .uncertainty import covariance
 
@@ -397,7 +397,8 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
     With ``projected`` (``reconstruction.approach = 'projected'``), IPOPT first runs on the projected
     Hessian to the warm-start tolerances. A warm-start stage that converges so is done; the last stage
     is then polished on the exact Hessian from that point and its multipliers, from each barrier of
-    :data:`~.transcription.POLISH_BARRIERS` in turn until one converges. Where the projected run does
+    :data:`~.transcription.POLISH_BARRIERS` in turn until one converges (each but the last within
+    :data:`~.transcription.POLISH_LIMIT` iterations). Where the projected run does
     not converge, its last iterate is polished from the approach's own barrier (the last of
     ``POLISH_BARRIERS``), and where that does not converge either, the stage is solved on the exact
     Hessian from ``kw``'s own start."""
@@ -416,7 +417,8 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
             # from an approach that did not settle (cycling near its solution), at its own barrier only
             barriers = POLISH_BARRIERS if ok else POLISH_BARRIERS[-1:]
             for k, barrier in enumerate(barriers):
-                solver = tx.solver(level, polish=barrier)
+                cap = min(POLISH_LIMIT, tx.case.settings.max_iterations) if k < len(barriers) - 1 else None
+                solver = tx.solver(level, cap, polish=barrier)
                 polished, pst = solver(**at), solver.stats()
                 before["barrier"] = barrier
                 if pst["success"] or (ok and k == len(barriers) - 1):

@@ -58,6 +58,11 @@ POLISH_BARRIERS = (1e-5, 1e-3)
 and inequality at once; where that throws the polish into restoration (fresh spin seed 40: 200
 iterations, objective 11.8 -> 187), the barrier's own decrease from 1e-3 converges (71 iterations,
 objective 11.77); on spin seed 8 it is the other way round."""
+POLISH_LIMIT = 120
+"""Iterations a polish from a barrier before the last of :data:`POLISH_BARRIERS` may take: where it
+converges it takes at most 89 (spins 0-19, straight braking, braking in a turn and skid marks 0-11;
+median 10); where it does not (fresh spin seeds 40 and 59) it ran to the stage's limit, 200, before
+the polish from the next barrier converged."""
 THREADS = max(1, min(4, usable_cores()))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
