@@ -331,7 +331,7 @@ def _last_stage_fails(monkeypatch, times: int) -> None:
 
     def solver(self, print_level=0, max_iterations=None, warm_start=False, polish=None, **kw):
         s = real(self, print_level, max_iterations, warm_start, polish=polish, **kw)
-        if max_iterations is None:  # the last stage's (exact) solver
+        if max_iterations is None or polish is not None:  # the last stage's exact solvers (a polish: limited)
             if polish in (None, POLISH_BARRIERS[0]):  # a stage's first exact solve
                 calls.append(1)
                 failing[0] = len(calls) <= times

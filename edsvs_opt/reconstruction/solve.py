@@ -417,8 +417,7 @@ def _solve_stage(tx: Transcription, kw: dict[str, Any], level: int, limit: int, 
             # from an approach that did not settle (cycling near its solution), at its own barrier only
             barriers = POLISH_BARRIERS if ok else POLISH_BARRIERS[-1:]
             for k, barrier in enumerate(barriers):
-                cap = min(POLISH_LIMIT, tx.case.settings.max_iterations) if k < len(barriers) - 1 else None
-                solver = tx.solver(level, cap, polish=barrier)
+                solver = tx.solver(level, min(POLISH_LIMIT, limit) if k < len(barriers) - 1 else None, polish=barrier)
                 polished, pst = solver(**at), solver.stats()
                 before["barrier"] = barrier
                 if pst["success"] or (ok and k == len(barriers) - 1):
