@@ -265,10 +265,8 @@ class RunContext:
         """The motion moved rigidly in the road plane: turned by ``turn_rad`` about its start position,
         then shifted by ``shift_m`` (x, y). On a level road this is the run from the moved start."""
         x, y = self.states["x_m"], self.states["y_m"]
-        x0, y0 = float(x[0]), float(y[0])
-        c, s = math.cos(turn_rad), math.sin(turn_rad)
-        states = dict(self.states, x_m=x0 + shift_m[0] + c * (x - x0) - s * (y - y0),
-                      y_m=y0 + shift_m[1] + s * (x - x0) + c * (y - y0), psi_rad=self.states["psi_rad"] + turn_rad)
+        xm, ym = rigid_motion(x, y, (float(x[0]), float(y[0])), turn_rad, shift_m)
+        states = dict(self.states, x_m=xm, y_m=ym, psi_rad=self.states["psi_rad"] + turn_rad)
         return RunContext(self.t, states, self._decisions, self.horizon_s, self._steer, self._ratio, self.flags)
 
     def _at(self, q: str, times: np.ndarray) -> np.ndarray:
@@ -322,6 +320,18 @@ class RunContext:
 
     def decision(self, name: str) -> float:
         return self._decisions[name]
+
+
+def rigid_motion(x: Any, y: Any, about: tuple[float, float], turn_rad: float, shift_m: tuple[float, float],
+                 back: bool = False) -> tuple[Any, Any]:
+    """Road-plane points ``(x, y)`` (m) turned by ``turn_rad`` about ``about`` and then shifted by
+    ``shift_m``; with ``back``, points of the moved place taken back (the inverse motion)."""
+    x0, y0 = about
+    c, s = math.cos(turn_rad), math.sin(turn_rad)
+    if back:
+        dx, dy = x - x0 - shift_m[0], y - y0 - shift_m[1]
+        return x0 + c * dx + s * dy, y0 - s * dx + c * dy
+    return x0 + shift_m[0] + c * (x - x0) - s * (y - y0), y0 + shift_m[1] + s * (x - x0) + c * (y - y0)
 
 
 def mark_flags(run: Any) -> dict[str, np.ndarray]:

@@ -20,7 +20,7 @@ import numpy as np
 from ..controls import DriverInputs, Table
 from ..layout import STATES
 from .case import Case
-from .context import IX, NUMPY, RunContext
+from .context import IX, NUMPY, RunContext, rigid_motion
 from .evidence import EdrRecord, Track, wrap
 from ..surface import G_MPS2
 from .unknowns import Profile
@@ -446,11 +446,7 @@ def _alignment_residuals(case: Case, res: Any, init: Any
     def moved(v: np.ndarray, x: np.ndarray, y: np.ndarray, back: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Points of the run's place moved by ``v`` (turned by v[0] about the start, shifted by v[1:]), or
         with ``back`` points of the moved place taken back."""
-        c, s = math.cos(v[0]), math.sin(v[0])
-        if back:
-            dx, dy = x - x0 - v[1], y - y0 - v[2]
-            return x0 + c * dx + s * dy, y0 - s * dx + c * dy
-        return x0 + v[1] + c * (x - x0) - s * (y - y0), y0 + v[2] + s * (x - x0) + c * (y - y0)
+        return rigid_motion(x, y, (x0, y0), v[0], (v[1], v[2]), back)
 
     def along(v: np.ndarray, px: np.ndarray, py: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
         """``(ex, ey) . d(moved points px, py)/dv``: a row per point, a column per coordinate of v (a

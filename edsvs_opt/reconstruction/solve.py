@@ -213,8 +213,7 @@ def reconstruct(case: Case, *, compile: bool = True, verbose: bool = False,
     with ThreadPoolExecutor(2) as side:
         # the libraries not yet at hand meanwhile, on the core that the guesses' simulations leave idle:
         # the replay's (the arguments as simulate passes them, so that its build is the cached one; a
-        # simulation asking for it meanwhile waits for it) and the interval's (the yaw-mark example's
-        # first run, 41 s before)
+        # simulation asking for it meanwhile waits for it) and the interval's
         replay = (model_structure(case.problem), True, 0)
         early = [side.submit(build, *replay)] if compile and not build.done(*replay) else []
         track = initial_guess(case, nodes)

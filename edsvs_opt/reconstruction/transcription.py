@@ -61,8 +61,8 @@ objective 11.77); on spin seed 8 it is the other way round."""
 POLISH_LIMIT = 120
 """Iterations a polish from a barrier before the last of :data:`POLISH_BARRIERS` may take: where it
 converges it takes at most 89 (spins 0-19, straight braking, braking in a turn and skid marks 0-11;
-median 10); where it does not (fresh spin seeds 40 and 59) it ran to the stage's limit, 200, before
-the polish from the next barrier converged."""
+median 10); where it does not (fresh spin seeds 40 and 59) it would run on to the stage's limit
+before the polish from the next barrier converges."""
 THREADS = max(1, min(4, usable_cores()))
 """Threads that evaluate the intervals' Hessians (CasADi's threaded map): the cores this process may use,
 at most 4."""
@@ -473,26 +473,29 @@ def marks_only_scene(case: Case) -> bool:
     return any(isinstance(t, TireMark) for t in ev.terms) and not ev.has_timed_positions
 
 
+def twin_structure(case: Case) -> ModelStructure:
+    """The smooth twin's structure that the case's NLP shoots with."""
+    pr = case.problem
+    return ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True, load_iterations=case.settings.load_iterations,
+                                 corrector_iterations=1)
+
+
 def interval_layout(case: Case) -> IntervalLayout:
     """The shape of the case's shooting interval (:mod:`.interval`): the smooth twin's structure, the
     sub-steps, the profiles' control map, the unknown parameters and the wheels whose mark flags the
     evidence reads (as resolved on the case)."""
-    pr, rec = case.problem, case.settings
-    structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True, load_iterations=rec.load_iterations,
-                                      corrector_iterations=1)
+    rec = case.settings
     spans = case.evidence.flag_spans(rec)
     profs = profiles(case)
     marks = tuple(w for w in WHEELS if any(s[0] == w for s in spans))
-    return IntervalLayout(structure, rec.substeps, len(profs), tuple(map(tuple, control_map(profs))),
+    return IntervalLayout(twin_structure(case), rec.substeps, len(profs), tuple(map(tuple, control_map(profs))),
                           rec.controls == "linear", theta_fields(case), marks)
 
 
 def layout_key(case: Case) -> str:
     """Everything about a reconstruction case that fixes its NLP's shape (not its data values)."""
     ev, rec, pr = case.evidence, case.settings, case.problem
-    structure = ModelStructure.fitted(pr.vehicle, pr.surface, smooth=True, load_iterations=rec.load_iterations,
-                                      corrector_iterations=1)
-    parts = [repr(rec), structure.key, repr(pr.driver.modes("brake")), repr(pr.driver.modes("throttle")),
+    parts = [repr(rec), twin_structure(case).key, repr(pr.driver.modes("brake")), repr(pr.driver.modes("throttle")),
              str(len(pr.vehicle.rolloff.slip)), repr(pr.surface.sloped), repr(pr.vehicle.max_steer_rad),
              repr(pr.vehicle.mass_kg), ev.layout(), repr(steady_start_applies(case))]
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:24]
